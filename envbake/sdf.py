@@ -64,8 +64,11 @@ class SdfOptions:
 SDF_DEFAULTS = SdfOptions()
 
 BRICK = 4            # must match kernels/sdf.cl
-LEAF_SIZE = 4        # triangles per BVH leaf, at most (leaves hold LEAF_SIZE/2 .. LEAF_SIZE)
-CYLINDER_LEVELS = 7  # lowest BVH levels that also get a cylinder bound (leaves to ~256 triangles)
+LEAF_SIZE = 8        # triangles per BVH leaf, at most (leaves hold LEAF_SIZE/2 .. LEAF_SIZE)
+WIDTH = 8            # children per wide node and triangles per leaf packet: one float8 (kernels/sdf.cl)
+NODE_FIELDS = 16     # float8 per wide node, must match kernels/sdf.cl
+PACKET_FIELDS = 32   # float8 per leaf packet (30 used), must match kernels/sdf.cl
+CYLINDER_LEVELS = 7  # lowest BVH levels that also get a cylinder bound (leaves to ~512 triangles)
 R8_BAND_VOXELS = 4.0
 WINDING_MARGIN = 0.1  # corners must clear 0.5 by this much to decide a whole brick
 BYTES_PER_VOXEL = 12  # distance + winding/parity on the device, plus the float32 volume on the host
@@ -186,7 +189,8 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
     items = n_bricks * BRICK ** 3
 
     tris = rt.to_device(bvh.triangles)
-    box = rt.to_device(bvh.bounds)
+    wide = rt.to_device(bvh.wide)
+    packets = rt.to_device(bvh.packets)
     leaf_start = rt.to_device(bvh.leaf_start)
     leaf_base = np.int32(bvh.leaf_base)
     signed = options.sign != "none"
@@ -201,17 +205,17 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
             progress(done, total)
 
     brick_dist = rt.empty(4 * n_bricks)
-    brick_tri = rt.empty(4 * n_bricks)
+    brick_leaf = rt.empty(4 * n_bricks)
     for start in range(0, n_bricks, CHUNK_ITEMS):
         count = min(CHUNK_ITEMS, n_bricks - start)
-        rt.run("sdf_brick_distance", (count,), tris, box, leaf_start, leaf_base, origin, h, bricks,
-               np.int32(start), brick_dist, brick_tri)
+        rt.run("sdf_brick_distance", (count,), wide, packets, origin, h, bricks, np.int32(start),
+               brick_dist, brick_leaf)
         step(count)
     dist = rt.empty(4 * voxels)
     for start in range(0, items, CHUNK_ITEMS):
         count = min(CHUNK_ITEMS, items - start)
-        rt.run("sdf_voxel_distance", (count,), tris, box, leaf_start, leaf_base, origin, h, dims, bricks,
-               np.int32(start), brick_tri, dist)
+        rt.run("sdf_voxel_distance", (count,), wide, packets, origin, h, dims, bricks, np.int32(start),
+               brick_leaf, dist)
         step(count)
     volume = rt.to_host(dist, (nz, ny, nx), np.float32)
 
@@ -223,7 +227,7 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
         corner_winding = rt.empty(4 * corners)
         for start in range(0, corners, CHUNK_ITEMS):
             count = min(CHUNK_ITEMS, corners - start)
-            rt.run("sdf_winding_lattice", (count,), tris, expand, leaf_start, leaf_base, beta, origin,
+            rt.run("sdf_winding_lattice", (count,), wide, expand, packets, beta, origin,
                    np.float32(BRICK * h), lattice, np.int32(start), corner_winding)
         flags = rt.empty(voxels)
         # A brick's corners lie BRICK*sqrt(3)/2 voxels from its centre; one voxel more keeps the
@@ -231,12 +235,13 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
         clear_radius = np.float32((BRICK * math.sqrt(3.0) / 2.0 + 1.0) * h)
         for start in range(0, items, CHUNK_ITEMS):
             count = min(CHUNK_ITEMS, items - start)
-            rt.run("sdf_winding", (count,), tris, expand, leaf_start, leaf_base, beta, origin, h, dims,
+            rt.run("sdf_winding", (count,), wide, expand, packets, beta, origin, h, dims,
                    bricks, np.int32(start), brick_dist, corner_winding, clear_radius,
                    np.float32(WINDING_MARGIN), flags)
             step(count)
         inside = rt.to_host(flags, (nz, ny, nx), np.uint8).view(bool)
     elif options.sign == "parity":
+        box = rt.to_device(bvh.bounds)
         bits = rt.to_device(np.zeros(voxels, np.uint8))
         for axis in range(3):
             rows = voxels // int(dims[axis])
@@ -272,22 +277,27 @@ def make_grid(points, options: SdfOptions) -> Grid:
 @dataclass
 class Bvh:
     triangles: np.ndarray   # float32 (F * 3, 4): corners in leaf order
-    bounds: np.ndarray      # float32 (nodes * 4, 4): box min + cylinder radius, box max + half height, centre, axis
+    bounds: np.ndarray      # float32 (nodes * 2, 4): binary node box min, box max (parity)
     leaf_start: np.ndarray  # uint32 (leaves + 1,)
     leaf_base: int          # index of the first leaf node
-    expansion: np.ndarray | None  # float32 (nodes * 4, 4), see kernels/sdf.cl
+    wide: np.ndarray        # float32 (wide nodes * NODE_FIELDS * WIDTH,): 8-wide nodes, see kernels/sdf.cl
+    packets: np.ndarray     # float32 (leaves * PACKET_FIELDS * WIDTH,): each leaf's triangles, SoA
+    expansion: np.ndarray | None  # float32 (wide nodes * 16 * WIDTH,): winding-number data, see kernels/sdf.cl
 
 
 def build_bvh(vertices, faces, winding: bool = True) -> Bvh:
-    """Complete binary BVH: each node's triangles split at the median along its longest axis.
+    """Complete binary BVH (each node's triangles split at the median along its longest axis),
+    also read as an 8-wide tree for the distance search.
 
     Every node covers a contiguous run of the sorted triangles (node j of level l holds
     j*F >> l .. (j+1)*F >> l), so a level's split is one argsort, its boxes one numpy reduceat
     over the triangles, and a parent's expansion data the sum of its children's (no Python loop
-    per node). The lowest CYLINDER_LEVELS levels are also bounded by a flat
-    cylinder around their mean plane (centre, axis = area-weighted normal, radius, half height):
-    far from a finely tessellated surface a box, fat across the surface, cannot tell the leaf
-    under the query point from its neighbours, while a cylinder can.
+    per node). The distance search uses every third level (8 children per node, their bounds side
+    by side so one float8 test covers all) and leaves of at most 8 triangles stored as one packet.
+    Wide children on the lowest CYLINDER_LEVELS levels are also bounded by a flat cylinder around
+    their mean plane (centre, axis = area-weighted normal, radius, half height): far from a finely
+    tessellated surface a box, fat across the surface, cannot tell the leaf under the query point
+    from its neighbours, while a cylinder can.
     """
     corners = np.asarray(vertices, np.float64)[faces]  # (F, 3, 3)
     f = len(faces)
@@ -300,9 +310,10 @@ def build_bvh(vertices, faces, winding: bool = True) -> Bvh:
     centroids = (corners[:, 0] + corners[:, 1] + corners[:, 2]) / 3.0
     area_vec = 0.5 * np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     area = np.linalg.norm(area_vec, axis=1)
-    bounds = np.zeros((nodes, 4, 4), np.float32)
-    bounds[:, 0, 3] = -1.0  # no cylinder unless set below
+    bounds = np.zeros((nodes, 2, 4), np.float32)
     slack = 1e-6 * float(np.abs(corners).max() + 1.0)  # float32 rounding: keep bounds conservative
+    child_levels, parent_levels = _wide_levels(depth)
+    cylinders = {}
 
     level_area = level_a = level_centre = None
     for level in range(depth, -1, -1):
@@ -320,23 +331,100 @@ def build_bvh(vertices, faces, winding: bool = True) -> Bvh:
             level_centre = (child_area[..., None] * level_centre.reshape(n, 2, 3)).sum(axis=1) / np.maximum(child_area.sum(axis=1), 1e-300)[:, None]
             level_area = child_area.sum(axis=1)
             level_a = level_a.reshape(n, 2, 3).sum(axis=1)
-        if level > depth - CYLINDER_LEVELS:
+        if level in child_levels and level > depth - CYLINDER_LEVELS:
             counts = np.diff(np.append(starts, f))
             length = np.linalg.norm(level_a, axis=1)
             axis = np.where(length[:, None] > 0, level_a / np.maximum(length, 1e-300)[:, None], [0.0, 0.0, 1.0])
             offset = corners - np.repeat(level_centre, counts, axis=0)[:, None, :]
             height = np.einsum("fkc,fc->fk", offset, np.repeat(axis, counts, axis=0))
             lateral = np.sqrt(np.maximum(np.einsum("fkc,fkc->fk", offset, offset) - height * height, 0.0))
-            b[:, 0, 3] = np.maximum.reduceat(_max3(lateral), starts) + slack
-            b[:, 1, 3] = np.maximum.reduceat(_max3(np.abs(height)), starts) + slack
-            b[:, 2, :3], b[:, 3, :3] = level_centre, axis
+            cylinders[level] = (level_centre, axis, np.maximum.reduceat(_max3(lateral), starts) + slack,
+                                np.maximum.reduceat(_max3(np.abs(height)), starts) + slack)
 
-    expansion = _expansion(corners, centroids, area_vec, area, depth) if winding else None
+    expansion = None
+    if winding:
+        expansion = _wide_expansion(_expansion(corners, centroids, area_vec, area, depth), depth,
+                                    child_levels, parent_levels)
     leaf_start = ((np.arange(leaves + 1, dtype=np.int64) * f) >> depth).astype(np.uint32)
+    wide = _wide_nodes(bounds, cylinders, depth, child_levels, parent_levels)
+    packets = _packets(corners, leaf_start)
     triangles = np.zeros((f, 3, 4), np.float32)
     triangles[:, :, :3] = corners
-    return Bvh(triangles.reshape(-1, 4), bounds.reshape(-1, 4), leaf_start, leaves - 1,
-               None if expansion is None else expansion.reshape(-1, 4))
+    return Bvh(triangles.reshape(-1, 4), bounds.reshape(-1, 4), leaf_start, leaves - 1, wide, packets, expansion)
+
+
+def _wide_levels(depth):
+    """Binary levels read as the 8-wide tree: (levels of children, levels of their parents).
+
+    The leaves' level and every third level above it; the root (level 0) has 2, 4 or 8 children.
+    A single leaf (depth 0) gets a root whose one child it is.
+    """
+    children = list(range(depth, 0, -3))[::-1] or [0]
+    return children, [0] + children[:-1]
+
+
+def _wide_lanes(depth, child_levels, parent_levels):
+    """(wide node slice, binary child nodes (n, lanes), their index within their level) per parent level."""
+    offsets = np.cumsum([0] + [1 << p for p in parent_levels])
+    for i, (p, c) in enumerate(zip(parent_levels, child_levels)):
+        child = (np.arange(1 << p)[:, None] << (c - p)) + np.arange(1 << (c - p))[None, :]
+        refs = ~child if c == depth else offsets[i + 1] + child
+        yield slice(offsets[i], offsets[i + 1]), (1 << c) - 1 + child, child, refs
+
+
+def _wide_nodes(bounds, cylinders, depth, child_levels, parent_levels):
+    """8-wide nodes, NODE_FIELDS float8 each (lane k = child k): box min xyz, box max xyz, cylinder
+    centre xyz, axis xyz, radius (-1: none), half height, child (int bits: wide node index, ~leaf,
+    or 0 for an empty lane; the root is nobody's child)."""
+    out = np.zeros((sum(1 << p for p in parent_levels), NODE_FIELDS, WIDTH), np.float32)
+    out[:, 0:3], out[:, 3:6], out[:, 12] = np.inf, -np.inf, -1.0  # empty lanes: never entered
+    for rows, node, child, refs in _wide_lanes(depth, child_levels, parent_levels):
+        lanes = node.shape[1]
+        o = out[rows, :, :lanes]
+        o[:, 0:3] = bounds[node, 0, :3].transpose(0, 2, 1)
+        o[:, 3:6] = bounds[node, 1, :3].transpose(0, 2, 1)
+        level = int(math.log2(node[0, 0] + 1))
+        if level in cylinders:
+            centre, axis, radius, half = cylinders[level]
+            o[:, 6:9] = centre[child].transpose(0, 2, 1)
+            o[:, 9:12] = axis[child].transpose(0, 2, 1)
+            o[:, 12], o[:, 13] = radius[child], half[child]
+        out[rows, 14, :lanes].view(np.int32)[:] = refs
+    return out.reshape(-1)
+
+
+def _wide_expansion(expansion, depth, child_levels, parent_levels):
+    """The binary nodes' expansion records (16 floats, see _expansion) laid out lane by lane like
+    _wide_nodes: 16 float8 per wide node; empty lanes are zero (the kernel skips them by child 0)."""
+    out = np.zeros((sum(1 << p for p in parent_levels), 16, WIDTH), np.float32)
+    flat = expansion.reshape(len(expansion), 16)
+    for rows, node, _, _ in _wide_lanes(depth, child_levels, parent_levels):
+        out[rows, :, :node.shape[1]] = flat[node].transpose(0, 2, 1)
+    return out.reshape(-1)
+
+
+def _packets(corners, leaf_start):
+    """Each leaf's triangles as PACKET_FIELDS float8 (lane k = triangle k; short leaves repeat their
+    first triangle): a, ab, ac, bc, 1/|ab|^2, 1/|ac|^2, 1/|bc|^2, unit normal n, the in-plane edge
+    normals n x ab, n x bc, n x ca, the offsets ab.(n x bc), ac.(n x ca) of the inside test, and
+    1 for a real triangle, 0 for a repeat.
+    Derived in float64, so a sliver's normal is as good as its corners."""
+    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+    ab, ac, bc = b - a, c - a, c - b
+    n = np.cross(ab, ac)
+    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+    m_ab, m_bc, m_ca = np.cross(n, ab), np.cross(n, bc), np.cross(n, -ac)
+    inv = [1.0 / np.maximum(np.einsum("fc,fc->f", e, e), 1e-300)[:, None] for e in (ab, ac, bc)]
+    fields = np.concatenate([a, ab, ac, bc, *inv, n, m_ab, m_bc, m_ca,
+                             np.einsum("fc,fc->f", ab, m_bc)[:, None], np.einsum("fc,fc->f", ac, m_ca)[:, None]],
+                            axis=1)  # (F, 29)
+    start = leaf_start[:-1].astype(np.int64)
+    count = np.diff(leaf_start.astype(np.int64))
+    lane = start[:, None] + np.minimum(np.arange(WIDTH)[None, :], count[:, None] - 1)  # (leaves, 8)
+    out = np.zeros((len(start), PACKET_FIELDS, WIDTH), np.float32)
+    out[:, :fields.shape[1]] = fields[lane].transpose(0, 2, 1)
+    out[:, fields.shape[1]] = np.arange(WIDTH)[None, :] < count[:, None]  # 1: a real triangle (winding sum)
+    return out.reshape(-1)
 
 
 def _expansion(corners, centroids, area_vec, area, depth):

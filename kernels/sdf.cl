@@ -3,11 +3,16 @@
  *
  * The BVH is a complete binary tree in heap order (node n has children 2n+1, 2n+2); all leaves sit at
  * depth `depth`, leaf L = node (leaf_base + L) holds triangles leaf_start[L] .. leaf_start[L+1]-1.
- * Triangles are three float4 corners each (xyz used), sorted into leaf order.
- * Node records, four float4 each: box[4n] = (box min, cylinder radius), box[4n+1] = (box max, cylinder
- * half height), box[4n+2] = (cylinder centre, -), box[4n+3] = (cylinder axis, -); for the winding number: expand[4n] = (centre, radius),
- * expand[4n+1] = (area vector, trace of M), expand[4n+2..4n+3] = M's first 8 entries row-major (first-order
- * moment M_ij = sum_t a_t,i (c_t - centre)_j, Barill et al. 2018).
+ * Triangles are three float4 corners each (xyz used), sorted into leaf order; box[2n], box[2n+1] are
+ * node n's box (parity only).
+ * Distance and winding number read it as an 8-wide tree (every third level; envbake/sdf.py
+ * _wide_nodes): NODE_FIELDS float8 per wide node, lane k describing child k, so one float8 operation
+ * tests all eight children; a leaf's (at most 8) triangles are one packet of PACKET_FIELDS float8
+ * (_packets). Child references: a wide node index, ~leaf, or 0 for an empty lane. On a CPU the
+ * float8 arithmetic is SIMD; the traversal around it is scalar per work-item.
+ * expand[16n + k] holds, lane by lane, the winding-number data of wide node n's children: centre,
+ * radius, area vector, trace of M and M's first 8 entries row-major (first-order moment
+ * M_ij = sum_t a_t,i (c_t - centre)_j, Barill et al. 2018).
  *
  * Voxels are visited brick by brick (BRICK^3 work-items per brick, x fastest inside a brick) so that
  * neighbouring work-items query neighbouring points; results are written x-fastest over the grid.
@@ -16,61 +21,64 @@
 #define BRICK 4
 #define BRICK_VOXELS (BRICK * BRICK * BRICK)
 #define STACK 64
+#define WIDTH 8
+#define NODE_FIELDS 16
+#define PACKET_FIELDS 32
 #define INV_4PI 0.0795774715459476678f
 
-/* Squared distance from p to triangle abc (Ericson, Real-Time Collision Detection 5.1.5);
- * the face region uses the plane distance, which keeps full precision. */
-inline float triangle_dist2(float3 p, float3 a, float3 b, float3 c)
+/* Squared distances from p to the 8 triangles of a leaf packet (layout: envbake/sdf.py _packets),
+ * without branches so the float8 operations run as SIMD on a CPU: the plane distance where p's
+ * foot lies inside the triangle, else the nearest of the three edge segments. */
+inline float8 packet_dist2(float3 p, __global const float8 *k)
 {
-    float3 ab = b - a, ac = c - a, ap = p - a;
-    float d1 = dot(ab, ap), d2 = dot(ac, ap);
-    if (d1 <= 0.0f && d2 <= 0.0f) return dot(ap, ap);
-    float3 bp = p - b;
-    float d3 = dot(ab, bp), d4 = dot(ac, bp);
-    if (d3 >= 0.0f && d4 <= d3) return dot(bp, bp);
-    float vc = d1 * d4 - d3 * d2;
-    if (vc <= 0.0f && d1 >= 0.0f && d3 <= 0.0f) {
-        float3 e = ap - (d1 / (d1 - d3)) * ab;
-        return dot(e, e);
-    }
-    float3 cp = p - c;
-    float d5 = dot(ab, cp), d6 = dot(ac, cp);
-    if (d6 >= 0.0f && d5 <= d6) return dot(cp, cp);
-    float vb = d5 * d2 - d1 * d6;
-    if (vb <= 0.0f && d2 >= 0.0f && d6 <= 0.0f) {
-        float3 e = ap - (d2 / (d2 - d6)) * ac;
-        return dot(e, e);
-    }
-    float va = d3 * d6 - d5 * d4;
-    if (va <= 0.0f && (d4 - d3) >= 0.0f && (d5 - d6) >= 0.0f) {
-        float3 e = bp - ((d4 - d3) / ((d4 - d3) + (d5 - d6))) * (c - b);
-        return dot(e, e);
-    }
-    float3 n = cross(ab, ac);
-    float t = dot(ap, n);
-    return t * t / dot(n, n);
+    float8 px = (float8)(p.x) - k[0], py = (float8)(p.y) - k[1], pz = (float8)(p.z) - k[2];
+    float8 h = px * k[15] + py * k[16] + pz * k[17];
+    float8 s_ab = px * k[18] + py * k[19] + pz * k[20];
+    float8 s_bc = px * k[21] + py * k[22] + pz * k[23];
+    float8 s_ca = px * k[24] + py * k[25] + pz * k[26];
+    int8 inside = (s_ab >= 0.0f) & (s_bc >= k[27]) & (s_ca >= k[28]);
+    float8 t = clamp((px * k[3] + py * k[4] + pz * k[5]) * k[12], 0.0f, 1.0f);
+    float8 ex = px - t * k[3], ey = py - t * k[4], ez = pz - t * k[5];
+    float8 edge = ex * ex + ey * ey + ez * ez;
+    t = clamp((px * k[6] + py * k[7] + pz * k[8]) * k[13], 0.0f, 1.0f);
+    ex = px - t * k[6]; ey = py - t * k[7]; ez = pz - t * k[8];
+    edge = fmin(edge, ex * ex + ey * ey + ez * ez);
+    float8 bx = px - k[3], by = py - k[4], bz = pz - k[5];
+    t = clamp((bx * k[9] + by * k[10] + bz * k[11]) * k[14], 0.0f, 1.0f);
+    ex = bx - t * k[9]; ey = by - t * k[10]; ez = bz - t * k[11];
+    edge = fmin(edge, ex * ex + ey * ey + ez * ez);
+    return select(edge, h * h, inside);
 }
 
-/* Squared lower bound on the distance from p to anything inside node n: the larger of the distances
- * to its box and to its flat bounding cylinder (tight across a nearly planar patch). */
-inline float node_dist2(float3 p, float best, __global const float4 *box, int n)
+inline float min8(float8 v)
 {
-    float4 lo = box[4 * n], hi = box[4 * n + 1];
-    float3 d = fmax(fmax(lo.xyz - p, p - hi.xyz), (float3)(0.0f));
-    float to_box = dot(d, d);
-    if (to_box >= best || lo.w < 0.0f)  /* pruned already, or no cylinder (upper levels) */
-        return to_box;
-    float3 q = p - box[4 * n + 2].xyz;
-    float z = dot(q, box[4 * n + 3].xyz);
-    float radial = sqrt(fmax(dot(q, q) - z * z, 0.0f));
-    float dz = fmax(fabs(z) - hi.w, 0.0f), dr = fmax(radial - lo.w, 0.0f);
-    return fmax(to_box, dz * dz + dr * dr);
+    float4 m = fmin(v.lo, v.hi);
+    float2 n = fmin(m.lo, m.hi);
+    return fmin(n.x, n.y);
+}
+
+/* Squared lower bounds on the distance from p to anything inside each child of wide node w: the
+ * larger of the distances to its box and to its flat bounding cylinder (tight across a nearly
+ * planar patch). Empty lanes have an inverted box: +inf. */
+inline float8 child_dist2(float3 p, __global const float8 *w)
+{
+    float8 px = (float8)(p.x), py = (float8)(p.y), pz = (float8)(p.z);
+    float8 dx = fmax(fmax(w[0] - px, px - w[3]), 0.0f);
+    float8 dy = fmax(fmax(w[1] - py, py - w[4]), 0.0f);
+    float8 dz = fmax(fmax(w[2] - pz, pz - w[5]), 0.0f);
+    float8 to_box = dx * dx + dy * dy + dz * dz;
+    float8 qx = px - w[6], qy = py - w[7], qz = pz - w[8];
+    float8 z = qx * w[9] + qy * w[10] + qz * w[11];
+    float8 radial = sqrt(fmax(qx * qx + qy * qy + qz * qz - z * z, 0.0f));
+    float8 hz = fmax(fabs(z) - w[13], 0.0f), hr = fmax(radial - w[12], 0.0f);
+    return select(to_box, fmax(to_box, hz * hz + hr * hr), w[12] >= 0.0f);
 }
 
 /* Squared distance from p to the nearest triangle, searching only below `best` (a squared upper
- * bound; INFINITY for none). Nearest child first, so the bound tightens early. */
-inline float nearest_dist2(float3 p, float best, int *nearest, __global const float4 *tris,
-                           __global const float4 *box, __global const uint *leaf_start, int leaf_base)
+ * bound; INFINITY for none); *nearest = the leaf that holds it, when one is found below `best`.
+ * Children are pushed nearest on top, so the bound tightens early. */
+inline float nearest_dist2(float3 p, float best, int *nearest, __global const float8 *wide,
+                           __global const float8 *packets)
 {
     int stack[STACK];
     float stack_d[STACK];
@@ -81,21 +89,27 @@ inline float nearest_dist2(float3 p, float best, int *nearest, __global const fl
         --sp;
         if (stack_d[sp] >= best) continue;
         int node = stack[sp];
-        if (node >= leaf_base) {
-            int leaf = node - leaf_base;
-            uint end = leaf_start[leaf + 1];
-            for (uint t = leaf_start[leaf]; t < end; ++t) {
-                float d2 = triangle_dist2(p, tris[3 * t].xyz, tris[3 * t + 1].xyz, tris[3 * t + 2].xyz);
-                if (d2 < best) { best = d2; *nearest = (int)t; }
-            }
+        if (node < 0) {
+            float d2 = min8(packet_dist2(p, packets + PACKET_FIELDS * ~node));
+            if (d2 < best) { best = d2; *nearest = ~node; }
             continue;
         }
-        int l = 2 * node + 1, r = l + 1;
-        float dl = node_dist2(p, best, box, l), dr = node_dist2(p, best, box, r);
-        int first = dl <= dr ? l : r, second = dl <= dr ? r : l;
-        float dn = fmin(dl, dr), df = fmax(dl, dr);
-        if (df < best) { stack[sp] = second; stack_d[sp++] = df; }
-        if (dn < best) { stack[sp] = first; stack_d[sp++] = dn; }
+        __global const float8 *w = wide + NODE_FIELDS * node;
+        float lb[WIDTH];
+        int child[WIDTH];
+        vstore8(child_dist2(p, w), 0, lb);
+        vstore8(as_int8(w[14]), 0, child);
+        int base = sp;
+        for (int c = 0; c < WIDTH; ++c) {
+            if (!(lb[c] < best)) continue;
+            int i = sp++;  /* insertion: the pushed run stays sorted, smallest bound on top */
+            for (; i > base && stack_d[i - 1] < lb[c]; --i) {
+                stack[i] = stack[i - 1];
+                stack_d[i] = stack_d[i - 1];
+            }
+            stack[i] = child[c];
+            stack_d[i] = lb[c];
+        }
     }
     return best;
 }
@@ -117,50 +131,59 @@ inline float3 voxel_centre(int4 v, float4 origin, float h)
 }
 
 /* Distance from the centre of each brick (first brick = brick_offset): the per-brick upper bound. */
-__kernel void sdf_brick_distance(__global const float4 *tris, __global const float4 *box,
-                                 __global const uint *leaf_start, int leaf_base,
+__kernel void sdf_brick_distance(__global const float8 *wide, __global const float8 *packets,
                                  float4 origin, float h, int4 bricks, int brick_offset,
-                                 __global float *brick_dist, __global int *brick_tri)
+                                 __global float *brick_dist, __global int *brick_leaf)
 {
     int b = get_global_id(0) + brick_offset;
     if (b >= bricks.x * bricks.y * bricks.z) return;
     int4 c = (int4)(b % bricks.x, (b / bricks.x) % bricks.y, b / (bricks.x * bricks.y), 0);
     float3 p = origin.xyz + (convert_float3(c.xyz) + 0.5f) * (BRICK * h);
     int nearest = 0;
-    brick_dist[b] = sqrt(nearest_dist2(p, INFINITY, &nearest, tris, box, leaf_start, leaf_base));
-    brick_tri[b] = nearest;
+    brick_dist[b] = sqrt(nearest_dist2(p, INFINITY, &nearest, wide, packets));
+    brick_leaf[b] = nearest;
 }
 
-/* Unsigned distance of every voxel. The search starts from the exact distance to the triangle
- * nearest the brick's centre: a true upper bound, and usually within a hair of the answer. */
-__kernel void sdf_voxel_distance(__global const float4 *tris, __global const float4 *box,
-                                 __global const uint *leaf_start, int leaf_base,
+/* Unsigned distance of every voxel. The search starts from the exact distance to the leaf nearest
+ * the brick's centre: a true upper bound, and usually within a hair of the answer. */
+__kernel void sdf_voxel_distance(__global const float8 *wide, __global const float8 *packets,
                                  float4 origin, float h, int4 dims, int4 bricks, int item_offset,
-                                 __global const int *brick_tri, __global float *dist)
+                                 __global const int *brick_leaf, __global float *dist)
 {
     int brick;
     int4 v;
     if (!brick_voxel(get_global_id(0) + item_offset, dims, bricks, &brick, &v)) return;
     float3 p = voxel_centre(v, origin, h);
-    int t = brick_tri[brick];
-    float bound = triangle_dist2(p, tris[3 * t].xyz, tris[3 * t + 1].xyz, tris[3 * t + 2].xyz);
-    float best = nearest_dist2(p, bound, &t, tris, box, leaf_start, leaf_base);
+    int leaf = brick_leaf[brick];
+    float bound = min8(packet_dist2(p, packets + PACKET_FIELDS * leaf));
+    float best = nearest_dist2(p, bound, &leaf, wide, packets);
     dist[(v.z * dims.y + v.y) * dims.x + v.x] = sqrt(best);
 }
 
-/* Solid angle of triangle abc seen from the origin (Van Oosterom & Strackee 1983). */
-inline float solid_angle(float3 a, float3 b, float3 c)
+/* Sum of the solid angles of a leaf packet's triangles seen from p (Van Oosterom & Strackee 1983);
+ * repeated lanes weigh 0. */
+inline float packet_solid_angle(float3 p, __global const float8 *k)
 {
-    float la = length(a), lb = length(b), lc = length(c);
-    float det = dot(a, cross(b, c));
-    float div = la * lb * lc + dot(a, b) * lc + dot(a, c) * lb + dot(b, c) * la;
-    return 2.0f * atan2(det, div);
+    float8 ax = k[0] - (float8)(p.x), ay = k[1] - (float8)(p.y), az = k[2] - (float8)(p.z);
+    float8 bx = ax + k[3], by = ay + k[4], bz = az + k[5];
+    float8 cx = ax + k[6], cy = ay + k[7], cz = az + k[8];
+    float8 la = sqrt(ax * ax + ay * ay + az * az), lb = sqrt(bx * bx + by * by + bz * bz);
+    float8 lc = sqrt(cx * cx + cy * cy + cz * cz);
+    float8 det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx);
+    float8 div = la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (ax * cx + ay * cy + az * cz) * lb
+               + (bx * cx + by * cy + bz * cz) * la;
+    float8 omega = 2.0f * atan2(det, div) * k[29];
+    float4 q = omega.lo + omega.hi;
+    float2 r = q.lo + q.hi;
+    return r.x + r.y;
 }
 
 /* Generalised winding number at p (Jacobson 2013), with Barill et al.'s (2018) far-field expansion
- * for every node whose expansion centre is farther than beta times its radius. */
-inline float winding_number(float3 p, float beta2, __global const float4 *tris,
-                            __global const float4 *expand, __global const uint *leaf_start, int leaf_base)
+ * for every node whose expansion centre is farther than beta times its radius; a wide node's eight
+ * children are tested and expanded side by side. Expansion records per wide node: e[0..2] centre,
+ * e[3] radius, e[4..6] area vector, e[7] trace of M, e[8..15] M's first 8 entries row-major. */
+inline float winding_number(float3 p, float beta2, __global const float8 *wide,
+                            __global const float8 *expand, __global const float8 *packets)
 {
     int stack[STACK];
     int sp = 0;
@@ -168,39 +191,43 @@ inline float winding_number(float3 p, float beta2, __global const float4 *tris,
     float omega = 0.0f;
     while (sp > 0) {
         int node = stack[--sp];
-        float4 cr = expand[4 * node];
-        float3 r = cr.xyz - p;
-        float d2 = dot(r, r);
-        if (d2 > beta2 * cr.w * cr.w) {
-            float4 at = expand[4 * node + 1];
-            float4 m0 = expand[4 * node + 2], m1 = expand[4 * node + 3];
-            float inv2 = 1.0f / d2;
-            float inv3 = inv2 * sqrt(inv2);
-            /* M packed as m0 = (M00 M01 M02 M10), m1 = (M11 M12 M20 M21), M22 = trace - M00 - M11 */
-            float3 mr = (float3)(m0.x * r.x + m0.y * r.y + m0.z * r.z,
-                                 m0.w * r.x + m1.x * r.y + m1.y * r.z,
-                                 m1.z * r.x + m1.w * r.y + (at.w - m0.x - m1.x) * r.z);
-            float rmr = dot(r, mr);
-            omega += (dot(at.xyz, r) + at.w - 3.0f * rmr * inv2) * inv3;
-            continue;
+        __global const float8 *e = expand + 16 * node;
+        int8 ref = as_int8(wide[NODE_FIELDS * node + 14]);
+        float8 rx = e[0] - (float8)(p.x), ry = e[1] - (float8)(p.y), rz = e[2] - (float8)(p.z);
+        float8 d2 = rx * rx + ry * ry + rz * rz;
+        int8 far = (d2 > beta2 * e[3] * e[3]) & (ref != 0);
+        if (any(far)) {
+            float8 inv2 = 1.0f / d2;
+            float8 inv3 = inv2 * sqrt(inv2);
+            /* M = (e8 e9 e10; e11 e12 e13; e14 e15 trace - e8 - e12) */
+            float8 mx = e[8] * rx + e[9] * ry + e[10] * rz;
+            float8 my = e[11] * rx + e[12] * ry + e[13] * rz;
+            float8 mz = e[14] * rx + e[15] * ry + (e[7] - e[8] - e[12]) * rz;
+            float8 rmr = rx * mx + ry * my + rz * mz;
+            float8 w = (e[4] * rx + e[5] * ry + e[6] * rz + e[7] - 3.0f * rmr * inv2) * inv3;
+            w = select((float8)(0.0f), w, far);
+            float4 q = w.lo + w.hi;
+            float2 r = q.lo + q.hi;
+            omega += r.x + r.y;
         }
-        if (node >= leaf_base) {
-            int leaf = node - leaf_base;
-            uint end = leaf_start[leaf + 1];
-            for (uint t = leaf_start[leaf]; t < end; ++t)
-                omega += solid_angle(tris[3 * t].xyz - p, tris[3 * t + 1].xyz - p, tris[3 * t + 2].xyz - p);
-            continue;
+        int child[WIDTH], open[WIDTH];
+        vstore8(ref, 0, child);
+        vstore8(~far & (ref != 0), 0, open);
+        for (int c = 0; c < WIDTH; ++c) {
+            if (!open[c]) continue;
+            if (child[c] < 0)
+                omega += packet_solid_angle(p, packets + PACKET_FIELDS * ~child[c]);
+            else
+                stack[sp++] = child[c];
         }
-        stack[sp++] = 2 * node + 1;
-        stack[sp++] = 2 * node + 2;
     }
     return omega * INV_4PI;
 }
 
 /* Winding number at the points origin + index * spacing of a dims.x * dims.y * dims.z lattice
  * (x fastest; first point = item_offset): the brick corners, which decide whole bricks below. */
-__kernel void sdf_winding_lattice(__global const float4 *tris, __global const float4 *expand,
-                                  __global const uint *leaf_start, int leaf_base, float beta,
+__kernel void sdf_winding_lattice(__global const float8 *wide, __global const float8 *expand,
+                                  __global const float8 *packets, float beta,
                                   float4 origin, float spacing, int4 dims, int item_offset,
                                   __global float *winding)
 {
@@ -208,14 +235,14 @@ __kernel void sdf_winding_lattice(__global const float4 *tris, __global const fl
     if (i >= dims.x * dims.y * dims.z) return;
     float3 p = origin.xyz + (float3)((float)(i % dims.x), (float)((i / dims.x) % dims.y),
                                      (float)(i / (dims.x * dims.y))) * spacing;
-    winding[i] = winding_number(p, beta * beta, tris, expand, leaf_start, leaf_base);
+    winding[i] = winding_number(p, beta * beta, wide, expand, packets);
 }
 
 /* Inside flag (|w| > 0.5) of every voxel. A brick the surface cannot reach (its centre is farther
  * from the mesh than `clear_radius`, so w is harmonic over it) whose eight corners all agree by more
  * than `margin` takes their answer; every other voxel sums its own winding number. */
-__kernel void sdf_winding(__global const float4 *tris, __global const float4 *expand,
-                          __global const uint *leaf_start, int leaf_base, float beta,
+__kernel void sdf_winding(__global const float8 *wide, __global const float8 *expand,
+                          __global const float8 *packets, float beta,
                           float4 origin, float h, int4 dims, int4 bricks, int item_offset,
                           __global const float *brick_dist, __global const float *corner_winding,
                           float clear_radius, float margin, __global uchar *inside)
@@ -239,7 +266,7 @@ __kernel void sdf_winding(__global const float4 *tris, __global const float4 *ex
         }
     }
     float3 p = voxel_centre(v, origin, h);
-    inside[out] = fabs(winding_number(p, beta * beta, tris, expand, leaf_start, leaf_base)) > 0.5f;
+    inside[out] = fabs(winding_number(p, beta * beta, wide, expand, packets)) > 0.5f;
 }
 
 /* Edge function of p against edge (e0, e1) in 2D, evaluated with the edge's endpoints in a fixed
@@ -290,7 +317,7 @@ __kernel void sdf_parity(__global const float4 *tris, __global const float4 *box
     stack[sp++] = 0;
     while (sp > 0) {
         int node = stack[--sp];
-        float2 lo = drop_axis(box[4 * node].xyz, axis), hi = drop_axis(box[4 * node + 1].xyz, axis);
+        float2 lo = drop_axis(box[2 * node].xyz, axis), hi = drop_axis(box[2 * node + 1].xyz, axis);
         if (p.x < lo.x || p.x > hi.x || p.y < lo.y || p.y > hi.y) continue;
         if (node < leaf_base) {
             stack[sp++] = 2 * node + 1;
