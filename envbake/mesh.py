@@ -12,6 +12,8 @@ normals does not read as a hole.
 
 from __future__ import annotations
 
+import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -68,7 +70,11 @@ def from_arrays(vertices, faces, name="mesh") -> Mesh:
 # -- helpers -------------------------------------------------------------------------------------
 
 def _read(path: Path):
-    import trimesh  # lazily: `envbake --help` and the IBL commands do not pay for it
+    if path.suffix.lower() == ".obj":
+        plain = _read_plain_obj(path)
+        if plain is not None:
+            return plain
+    import trimesh  # lazily (about 1 s): `envbake --help`, the IBL commands and plain OBJ files do not pay for it
     try:
         # process=False: we weld and clean ourselves, so the report counts what the file holds.
         loaded = trimesh.load(str(path), process=False, force=None)
@@ -92,6 +98,66 @@ def _read(path: Path):
     if not isinstance(loaded, trimesh.Trimesh):
         raise InputError(path, "the mesh has no triangles")
     return np.asarray(loaded.vertices), np.asarray(loaded.faces)
+
+
+_OBJ_IGNORED = {"vt", "vn", "vp", "o", "g", "s", "l", "usemtl", "mtllib"}
+
+
+def _read_plain_obj(path: Path):
+    """(vertices, faces) of an OBJ file of plain `v x y z` and `f i j k ...` records (positive
+    indices, polygons fanned as trimesh does); None for anything else, which trimesh then reads."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return None
+    if "\\\n" in text:  # line continuations
+        return None
+    v_rows, f_rows, f_counts = [], [], []
+    for line in text.splitlines():
+        parts = line.split(None, 1)
+        if not parts or parts[0].startswith("#"):
+            continue
+        key = parts[0]
+        if key == "v":
+            v_rows.append(parts[1] if len(parts) > 1 else "")
+        elif key == "f":
+            refs = parts[1].split("#", 1)[0] if len(parts) > 1 else ""
+            f_rows.append(refs)
+            f_counts.append(len(refs.split()))
+        elif key not in _OBJ_IGNORED:
+            return None
+    if not v_rows or not f_rows:
+        return None
+    try:
+        vertices = np.array(" ".join(v_rows).split(), dtype=np.float64)
+    except ValueError:
+        return None
+    if len(vertices) != 3 * len(v_rows):  # w or colour columns: leave it to trimesh
+        return None
+    f_text = re.sub(r"/\S*", "", "\n".join(f_rows))
+    counts = np.array(f_counts)
+    if (counts < 3).any():
+        return None
+    try:
+        with warnings.catch_warnings():  # a non-integer ends the parse early (a warning or an error)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            index = np.fromstring(f_text, dtype=np.int64, sep=" ")
+    except ValueError:
+        return None
+    if len(index) != counts.sum() or index.min() < 1:  # also relative (negative) indices: trimesh
+        return None
+    index -= 1
+    if (counts == 3).all():
+        return vertices.reshape(-1, 3), index.reshape(-1, 3)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    faces = [index[starts[counts == 3, None] + np.arange(3)]]
+    for start, n in zip(starts[counts > 3], counts[counts > 3]):
+        ring = index[start:start + n]
+        if n == 4:
+            faces.append(ring[[[0, 1, 2], [2, 3, 0]]])
+        else:
+            faces.append(np.stack([np.full(n - 2, ring[0]), ring[1:-1], ring[2:]], axis=1))
+    return vertices.reshape(-1, 3), np.concatenate(faces)
 
 
 def _weld(vertices, faces):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from envbake import containers, sdf
+from envbake import mesh as mesh_module
 from envbake.errors import InputError, OptionError
 from envbake.mesh import from_arrays, load_mesh
 from tests.conftest import MESH_DIR, run_cli
@@ -234,6 +235,37 @@ def test_gltf_scene_is_flattened_with_transforms(tmp_path):
     assert mesh.report["triangles"] == 24 and mesh.report["watertight"]
     np.testing.assert_allclose(mesh.vertices[mesh.faces].reshape(-1, 3).min(axis=0), (-5.5, -0.5, -0.5))
     np.testing.assert_allclose(mesh.vertices[mesh.faces].reshape(-1, 3).max(axis=0), (5.5, 0.5, 0.5))
+
+
+@pytest.mark.parametrize("name", MESHES)
+def test_plain_obj_reader_matches_trimesh(name):
+    path = MESH_DIR / f"{name}.obj"
+    if not path.is_file():
+        pytest.skip(f"{path} is not present")
+    vertices, faces = mesh_module._read_plain_obj(path)
+    loaded = trimesh.load(str(path), process=False, force="mesh")
+    ours, theirs = vertices[faces], np.asarray(loaded.vertices)[np.asarray(loaded.faces)]
+    assert ours.shape == theirs.shape
+    # the same triangles, each with the same corner order (orientation), in any order
+    assert np.array_equal(np.unique(ours.reshape(-1, 9), axis=0), np.unique(theirs.reshape(-1, 9), axis=0))
+
+
+@pytest.mark.parametrize("text, plain", [
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1/1/1  2/2/2\t3/3/3\nf 2//2 4//4 3//3\n", True),
+    ("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\ng side\nf 1/1 2/1 3/1 4/1\n", True),
+    ("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv -1 0.5 0\nf 1 2 3 4 5\n", True),
+    ("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf -4 -3 -2 -1\n", False),   # relative indices
+    ("v 0 0 0 1\nv 1 0 0 1\nv 1 1 0 1\nv 0 1 0 1\nf 1 2 3 4\n", False),  # w column
+])
+def test_obj_fast_path_or_trimesh_same_triangles(tmp_path, text, plain):
+    path = tmp_path / "m.obj"
+    path.write_text(text)
+    assert (mesh_module._read_plain_obj(path) is not None) == plain
+    mesh = load_mesh(path)
+    loaded = trimesh.load(str(path), process=False, force="mesh")
+    ours = mesh.vertices[mesh.faces]
+    theirs = np.asarray(loaded.vertices)[np.asarray(loaded.faces)]
+    assert np.array_equal(np.unique(ours.reshape(-1, 9), axis=0), np.unique(theirs.reshape(-1, 9), axis=0))
 
 
 def test_degenerate_faces_are_skipped_and_counted():
