@@ -64,11 +64,11 @@ class SdfOptions:
 SDF_DEFAULTS = SdfOptions()
 
 BRICK = 4            # must match kernels/sdf.cl
-LEAF_SIZE = 8        # triangles per BVH leaf, at most (leaves hold LEAF_SIZE/2 .. LEAF_SIZE)
+LEAF_SIZE = 4        # triangles per binary BVH leaf, at most (leaves hold LEAF_SIZE/2 .. LEAF_SIZE)
 WIDTH = 8            # children per wide node and triangles per leaf packet: one float8 (kernels/sdf.cl)
 NODE_FIELDS = 16     # float8 per wide node, must match kernels/sdf.cl
 PACKET_FIELDS = 32   # float8 per leaf packet (30 used), must match kernels/sdf.cl
-CYLINDER_LEVELS = 7  # lowest BVH levels that also get a cylinder bound (leaves to ~512 triangles)
+CYLINDER_TRIANGLES = 512  # wide children of at most this many triangles also get a cylinder bound
 R8_BAND_VOXELS = 4.0
 WINDING_MARGIN = 0.1  # corners must clear 0.5 by this much to decide a whole brick
 BYTES_PER_VOXEL = 12  # distance + winding/parity on the device, plus the float32 volume on the host
@@ -276,139 +276,143 @@ def make_grid(points, options: SdfOptions) -> Grid:
 
 @dataclass
 class Bvh:
-    triangles: np.ndarray   # float32 (F * 3, 4): corners in leaf order
+    triangles: np.ndarray   # float32 (F * 3, 4): corners in sorted order
     bounds: np.ndarray      # float32 (nodes * 2, 4): binary node box min, box max (parity)
-    leaf_start: np.ndarray  # uint32 (leaves + 1,)
-    leaf_base: int          # index of the first leaf node
+    leaf_start: np.ndarray  # uint32 (leaves + 1,): binary leaves' first triangles (parity)
+    leaf_base: int          # index of the first binary leaf node
     wide: np.ndarray        # float32 (wide nodes * NODE_FIELDS * WIDTH,): 8-wide nodes, see kernels/sdf.cl
-    packets: np.ndarray     # float32 (leaves * PACKET_FIELDS * WIDTH,): each leaf's triangles, SoA
+    packets: np.ndarray     # float32 (packets * PACKET_FIELDS * WIDTH,): up to 8 triangles each, SoA
     expansion: np.ndarray | None  # float32 (wide nodes * 16 * WIDTH,): winding-number data, see kernels/sdf.cl
 
 
 def build_bvh(vertices, faces, winding: bool = True) -> Bvh:
     """Complete binary BVH (each node's triangles split at the median along its longest axis),
-    also read as an 8-wide tree for the distance search.
+    read as an 8-wide tree for the distance and winding-number searches.
 
-    Every node covers a contiguous run of the sorted triangles (node j of level l holds
-    j*F >> l .. (j+1)*F >> l), so a level's split is one argsort, its boxes one numpy reduceat
-    over the triangles, and a parent's expansion data the sum of its children's (no Python loop
-    per node). The distance search uses every third level (8 children per node, their bounds side
-    by side so one float8 test covers all) and leaves of at most 8 triangles stored as one packet.
-    Wide children on the lowest CYLINDER_LEVELS levels are also bounded by a flat cylinder around
-    their mean plane (centre, axis = area-weighted normal, radius, half height): far from a finely
-    tessellated surface a box, fat across the surface, cannot tell the leaf under the query point
-    from its neighbours, while a cylinder can.
+    Every binary node covers a contiguous run of the sorted triangles (node j of level l holds
+    j*F >> l .. (j+1)*F >> l), so a level's split is one argsort and its data one numpy reduceat
+    over the triangles (no Python loop per node). The wide tree takes every third level above the
+    lowest one whose nodes hold at most 64 triangles; those bottom nodes are split on into at most
+    8 packets of at most 8 (nearly full: lanes are the cost). A wide node stores its children's
+    bounds side by side, so one float8 test covers all eight. Children of up to CYLINDER_TRIANGLES
+    triangles are also bounded by a flat cylinder around their mean plane (centre, axis =
+    area-weighted normal, radius, half height): far from a finely tessellated surface a box, fat
+    across the surface, cannot tell the leaf under the query point from its neighbours; a cylinder can.
     """
     corners = np.asarray(vertices, np.float64)[faces]  # (F, 3, 3)
     f = len(faces)
+    bottom = max(0, math.ceil(math.log2(f / (WIDTH * WIDTH)))) if f > WIDTH * WIDTH else 0
+    node_start = (np.arange(1 << bottom, dtype=np.int64) * f) >> bottom
+    node_count = np.diff(np.append(node_start, f))
+    per_node = -(-node_count // WIDTH)  # packets in each bottom node
+    first = np.concatenate([[0], np.cumsum(per_node)[:-1]])
+    owner = np.repeat(np.arange(len(node_start)), per_node)
+    rank = np.arange(len(owner)) - first[owner]
+    packet_start = node_start[owner] + (rank * node_count[owner]) // per_node[owner]
+    # Split top-down through the binary levels, then a bottom node into halves, quarters, packets.
+    levels = [(np.arange(1 << level, dtype=np.int64) * f) >> level for level in range(bottom + 1)]
+    levels += [packet_start[rank % 4 == 0], packet_start[rank % 2 == 0]]
+    corners = corners[_split_order((corners[:, 0] + corners[:, 1] + corners[:, 2]) / 3.0, levels)]
+    tri = _triangle_data(corners, winding)
     depth = max(0, math.ceil(math.log2(f / LEAF_SIZE))) if f > LEAF_SIZE else 0
-    corners = corners[_median_split_order((corners[:, 0] + corners[:, 1] + corners[:, 2]) / 3.0, depth)]
-    leaves = 1 << depth
-    nodes = 2 * leaves - 1
-    tri_lo = np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])
-    tri_hi = np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2])
+
+    leaves = 1 << depth  # binary boxes, for parity: leaves from their triangles, parents from children
+    bounds = np.zeros((2 * leaves - 1, 2, 4), np.float32)
+    leaf_start = (np.arange(leaves + 1, dtype=np.int64) * f) >> depth
+    lo, hi = np.minimum.reduceat(tri["lo"], leaf_start[:-1]), np.maximum.reduceat(tri["hi"], leaf_start[:-1])
+    for level in range(depth, -1, -1):
+        if level < depth:
+            lo, hi = np.minimum(lo[0::2], lo[1::2]), np.maximum(hi[0::2], hi[1::2])
+        bounds[(1 << level) - 1:(2 << level) - 1, 0, :3] = lo
+        bounds[(1 << level) - 1:(2 << level) - 1, 1, :3] = hi
+
+    parents = [0] + list(range(bottom, 0, -3))[::-1]  # binary levels holding wide nodes
+    offsets = np.cumsum([0] + [1 << p for p in parents])
+    wide = np.zeros((offsets[-1], NODE_FIELDS, WIDTH), np.float32)
+    wide[:, 0:3], wide[:, 3:6], wide[:, 12] = np.inf, -np.inf, -1.0  # empty lanes: never entered
+    refs = np.zeros((offsets[-1], WIDTH), np.int32)  # 0: empty (the root is nobody's child)
+    expansion = np.zeros((offsets[-1], 16, WIDTH), np.float32) if winding else None
+    for i, p in enumerate(parents):
+        if i + 1 < len(parents):
+            c = parents[i + 1]
+            child = (np.arange(1 << p)[:, None] << (c - p)) + np.arange(1 << (c - p))[None, :]
+            starts, ref = (np.arange(1 << c, dtype=np.int64) * f) >> c, offsets[i + 1] + child
+        else:  # bottom nodes: their packets
+            lane = np.arange(WIDTH)[None, :]
+            child = np.where(lane < per_node[:, None], first[:, None] + lane, -1)
+            starts, ref = packet_start, ~child
+        node, lane = np.nonzero(child >= 0)
+        record, expand = _segments(tri, starts, cylinder=f // len(starts) <= CYLINDER_TRIANGLES)
+        picked = child[node, lane]
+        wide[offsets[i] + node, :, lane] = record[picked]
+        refs[offsets[i] + node, lane] = ref[node, lane]
+        if winding:
+            expansion[offsets[i] + node, :, lane] = expand[picked]
+    wide[:, 14] = refs.view(np.float32)
+
+    triangles = np.zeros((f, 3, 4), np.float32)
+    triangles[:, :, :3] = corners
+    return Bvh(triangles.reshape(-1, 4), bounds.reshape(-1, 4), leaf_start.astype(np.uint32), leaves - 1,
+               wide.reshape(-1), _packets(corners, packet_start),
+               None if expansion is None else expansion.reshape(-1))
+
+
+def _triangle_data(corners, winding):
+    """Per-triangle terms that the segments' reductions sum or bound."""
     centroids = (corners[:, 0] + corners[:, 1] + corners[:, 2]) / 3.0
     area_vec = 0.5 * np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     area = np.linalg.norm(area_vec, axis=1)
-    bounds = np.zeros((nodes, 2, 4), np.float32)
-    slack = 1e-6 * float(np.abs(corners).max() + 1.0)  # float32 rounding: keep bounds conservative
-    child_levels, parent_levels = _wide_levels(depth)
-    cylinders = {}
-
-    level_area = level_a = level_centre = None
-    for level in range(depth, -1, -1):
-        n = 1 << level
-        starts = (np.arange(n, dtype=np.int64) * f) >> level
-        b = bounds[n - 1:2 * n - 1]
-        b[:, 0, :3] = np.minimum.reduceat(tri_lo, starts, axis=0)
-        b[:, 1, :3] = np.maximum.reduceat(tri_hi, starts, axis=0)
-        if level == depth:
-            level_area = np.add.reduceat(area, starts)
-            level_a = np.add.reduceat(area_vec, starts, axis=0)
-            level_centre = np.add.reduceat(area[:, None] * centroids, starts, axis=0) / np.maximum(level_area, 1e-300)[:, None]
-        else:  # parents from their children: 2j+1, 2j+2 at the level below are pairs (2j, 2j+1)
-            child_area = level_area.reshape(n, 2)
-            level_centre = (child_area[..., None] * level_centre.reshape(n, 2, 3)).sum(axis=1) / np.maximum(child_area.sum(axis=1), 1e-300)[:, None]
-            level_area = child_area.sum(axis=1)
-            level_a = level_a.reshape(n, 2, 3).sum(axis=1)
-        if level in child_levels and level > depth - CYLINDER_LEVELS:
-            counts = np.diff(np.append(starts, f))
-            length = np.linalg.norm(level_a, axis=1)
-            axis = np.where(length[:, None] > 0, level_a / np.maximum(length, 1e-300)[:, None], [0.0, 0.0, 1.0])
-            offset = corners - np.repeat(level_centre, counts, axis=0)[:, None, :]
-            height = np.einsum("fkc,fc->fk", offset, np.repeat(axis, counts, axis=0))
-            lateral = np.sqrt(np.maximum(np.einsum("fkc,fkc->fk", offset, offset) - height * height, 0.0))
-            cylinders[level] = (level_centre, axis, np.maximum.reduceat(_max3(lateral), starts) + slack,
-                                np.maximum.reduceat(_max3(np.abs(height)), starts) + slack)
-
-    expansion = None
+    tri = {"corners": corners, "area": area, "area_vec": area_vec, "weighted": area[:, None] * centroids,
+           "lo": np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2]),
+           "hi": np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2]),
+           "slack": 1e-6 * float(np.abs(corners).max() + 1.0)}  # float32 rounding: keep bounds conservative
     if winding:
-        expansion = _wide_expansion(_expansion(corners, centroids, area_vec, area, depth), depth,
-                                    child_levels, parent_levels)
-    leaf_start = ((np.arange(leaves + 1, dtype=np.int64) * f) >> depth).astype(np.uint32)
-    wide = _wide_nodes(bounds, cylinders, depth, child_levels, parent_levels)
-    packets = _packets(corners, leaf_start)
-    triangles = np.zeros((f, 3, 4), np.float32)
-    triangles[:, :, :3] = corners
-    return Bvh(triangles.reshape(-1, 4), bounds.reshape(-1, 4), leaf_start, leaves - 1, wide, packets, expansion)
+        tri["moment"] = (area_vec[:, :, None] * centroids[:, None, :]).reshape(-1, 9)
+    return tri
 
 
-def _wide_levels(depth):
-    """Binary levels read as the 8-wide tree: (levels of children, levels of their parents).
+def _segments(tri, starts, cylinder):
+    """Bounds and expansion of each run of sorted triangles starts[i] .. starts[i+1]-1.
 
-    The leaves' level and every third level above it; the root (level 0) has 2, 4 or 8 children.
-    A single leaf (depth 0) gets a root whose one child it is.
+    Returns the NODE_FIELDS lane record (box min, box max, cylinder centre, axis, radius (-1: none),
+    half height) and, with winding data, the 16-float expansion record: centre (area-weighted
+    centroid), radius, area vector, trace of M and M's first 8 entries, M = S - A centre^T with the
+    first moment S = sum a_t c_t^T (Barill et al. 2018).
     """
-    children = list(range(depth, 0, -3))[::-1] or [0]
-    return children, [0] + children[:-1]
+    corners = tri["corners"]
+    counts = np.diff(np.append(starts, len(corners)))
+    record = np.zeros((len(starts), NODE_FIELDS), np.float64)
+    record[:, 0:3] = np.minimum.reduceat(tri["lo"], starts, axis=0)
+    record[:, 3:6] = np.maximum.reduceat(tri["hi"], starts, axis=0)
+    record[:, 12] = -1.0
+    area = np.add.reduceat(tri["area"], starts)
+    a_sum = np.add.reduceat(tri["area_vec"], starts, axis=0)
+    centre = np.add.reduceat(tri["weighted"], starts, axis=0) / np.maximum(area, 1e-300)[:, None]
+    offset = corners - np.repeat(centre, counts, axis=0)[:, None, :]
+    if cylinder:
+        length = np.linalg.norm(a_sum, axis=1)
+        axis = np.where(length[:, None] > 0, a_sum / np.maximum(length, 1e-300)[:, None], [0.0, 0.0, 1.0])
+        height = np.einsum("fkc,fc->fk", offset, np.repeat(axis, counts, axis=0))
+        lateral = np.sqrt(np.maximum(np.einsum("fkc,fkc->fk", offset, offset) - height * height, 0.0))
+        record[:, 6:9], record[:, 9:12] = centre, axis
+        record[:, 12] = np.maximum.reduceat(_max3(lateral), starts) + tri["slack"]
+        record[:, 13] = np.maximum.reduceat(_max3(np.abs(height)), starts) + tri["slack"]
+    if "moment" not in tri:
+        return record, None
+    expand = np.zeros((len(starts), 16), np.float64)
+    m = np.add.reduceat(tri["moment"], starts, axis=0) - (a_sum[:, :, None] * centre[:, None, :]).reshape(-1, 9)
+    expand[:, 0:3] = centre
+    expand[:, 3] = np.sqrt(np.maximum.reduceat(_max3(np.einsum("fkc,fkc->fk", offset, offset)), starts))
+    expand[:, 4:7], expand[:, 7], expand[:, 8:16] = a_sum, m[:, 0] + m[:, 4] + m[:, 8], m[:, 0:8]
+    return record, expand
 
 
-def _wide_lanes(depth, child_levels, parent_levels):
-    """(wide node slice, binary child nodes (n, lanes), their index within their level) per parent level."""
-    offsets = np.cumsum([0] + [1 << p for p in parent_levels])
-    for i, (p, c) in enumerate(zip(parent_levels, child_levels)):
-        child = (np.arange(1 << p)[:, None] << (c - p)) + np.arange(1 << (c - p))[None, :]
-        refs = ~child if c == depth else offsets[i + 1] + child
-        yield slice(offsets[i], offsets[i + 1]), (1 << c) - 1 + child, child, refs
-
-
-def _wide_nodes(bounds, cylinders, depth, child_levels, parent_levels):
-    """8-wide nodes, NODE_FIELDS float8 each (lane k = child k): box min xyz, box max xyz, cylinder
-    centre xyz, axis xyz, radius (-1: none), half height, child (int bits: wide node index, ~leaf,
-    or 0 for an empty lane; the root is nobody's child)."""
-    out = np.zeros((sum(1 << p for p in parent_levels), NODE_FIELDS, WIDTH), np.float32)
-    out[:, 0:3], out[:, 3:6], out[:, 12] = np.inf, -np.inf, -1.0  # empty lanes: never entered
-    for rows, node, child, refs in _wide_lanes(depth, child_levels, parent_levels):
-        lanes = node.shape[1]
-        o = out[rows, :, :lanes]
-        o[:, 0:3] = bounds[node, 0, :3].transpose(0, 2, 1)
-        o[:, 3:6] = bounds[node, 1, :3].transpose(0, 2, 1)
-        level = int(math.log2(node[0, 0] + 1))
-        if level in cylinders:
-            centre, axis, radius, half = cylinders[level]
-            o[:, 6:9] = centre[child].transpose(0, 2, 1)
-            o[:, 9:12] = axis[child].transpose(0, 2, 1)
-            o[:, 12], o[:, 13] = radius[child], half[child]
-        out[rows, 14, :lanes].view(np.int32)[:] = refs
-    return out.reshape(-1)
-
-
-def _wide_expansion(expansion, depth, child_levels, parent_levels):
-    """The binary nodes' expansion records (16 floats, see _expansion) laid out lane by lane like
-    _wide_nodes: 16 float8 per wide node; empty lanes are zero (the kernel skips them by child 0)."""
-    out = np.zeros((sum(1 << p for p in parent_levels), 16, WIDTH), np.float32)
-    flat = expansion.reshape(len(expansion), 16)
-    for rows, node, _, _ in _wide_lanes(depth, child_levels, parent_levels):
-        out[rows, :, :node.shape[1]] = flat[node].transpose(0, 2, 1)
-    return out.reshape(-1)
-
-
-def _packets(corners, leaf_start):
-    """Each leaf's triangles as PACKET_FIELDS float8 (lane k = triangle k; short leaves repeat their
-    first triangle): a, ab, ac, bc, 1/|ab|^2, 1/|ac|^2, 1/|bc|^2, unit normal n, the in-plane edge
-    normals n x ab, n x bc, n x ca, the offsets ab.(n x bc), ac.(n x ca) of the inside test, and
-    1 for a real triangle, 0 for a repeat.
-    Derived in float64, so a sliver's normal is as good as its corners."""
+def _packets(corners, packet_start):
+    """Each packet's triangles as PACKET_FIELDS float8 (lane k = triangle k; short packets repeat
+    their first triangle): a, ab, ac, bc, 1/|ab|^2, 1/|ac|^2, 1/|bc|^2, unit normal n, the in-plane
+    edge normals n x ab, n x bc, n x ca, the offsets ab.(n x bc), ac.(n x ca) of the inside test,
+    and 1 for a real triangle, 0 for a repeat. Derived in float64, so a sliver's normal is as good
+    as its corners."""
     a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
     ab, ac, bc = b - a, c - a, c - b
     n = np.cross(ab, ac)
@@ -418,48 +422,12 @@ def _packets(corners, leaf_start):
     fields = np.concatenate([a, ab, ac, bc, *inv, n, m_ab, m_bc, m_ca,
                              np.einsum("fc,fc->f", ab, m_bc)[:, None], np.einsum("fc,fc->f", ac, m_ca)[:, None]],
                             axis=1)  # (F, 29)
-    start = leaf_start[:-1].astype(np.int64)
-    count = np.diff(leaf_start.astype(np.int64))
-    lane = start[:, None] + np.minimum(np.arange(WIDTH)[None, :], count[:, None] - 1)  # (leaves, 8)
-    out = np.zeros((len(start), PACKET_FIELDS, WIDTH), np.float32)
+    count = np.diff(np.append(packet_start, len(corners)))
+    lane = packet_start[:, None] + np.minimum(np.arange(WIDTH)[None, :], count[:, None] - 1)  # (packets, 8)
+    out = np.zeros((len(packet_start), PACKET_FIELDS, WIDTH), np.float32)
     out[:, :fields.shape[1]] = fields[lane].transpose(0, 2, 1)
     out[:, fields.shape[1]] = np.arange(WIDTH)[None, :] < count[:, None]  # 1: a real triangle (winding sum)
     return out.reshape(-1)
-
-
-def _expansion(corners, centroids, area_vec, area, depth):
-    """Per node: expansion centre (area-weighted centroid), radius, area vector, first moment.
-
-    A parent sums its children's areas, area vectors and moments S = sum a_t c_t^T
-    (M = S - A centre^T); the radius is measured on every level (a bound built from the
-    children's radii grows loose toward the root, and the root's radius gates every query).
-    """
-    f = len(corners)
-    leaves = 1 << depth
-    expansion = np.zeros((2 * leaves - 1, 4, 4), np.float32)
-    starts = (np.arange(leaves, dtype=np.int64) * f) >> depth
-    node_area = np.add.reduceat(area, starts)
-    a_sum = np.add.reduceat(area_vec, starts, axis=0)
-    centre = np.add.reduceat(area[:, None] * centroids, starts, axis=0) / np.maximum(node_area, 1e-300)[:, None]
-    s_sum = np.add.reduceat((area_vec[:, :, None] * centroids[:, None, :]).reshape(f, 9), starts, axis=0)
-    for level in range(depth, -1, -1):
-        n = 1 << level
-        if level < depth:
-            child_area = node_area.reshape(n, 2)
-            child_centre = centre.reshape(n, 2, 3)
-            node_area = child_area.sum(axis=1)
-            centre = (child_area[..., None] * child_centre).sum(axis=1) / np.maximum(node_area, 1e-300)[:, None]
-            a_sum = a_sum.reshape(n, 2, 3).sum(axis=1)
-            s_sum = s_sum.reshape(n, 2, 9).sum(axis=1)
-        starts = (np.arange(n, dtype=np.int64) * f) >> level
-        offset = corners - np.repeat(centre, np.diff(np.append(starts, f)), axis=0)[:, None, :]
-        radius = np.sqrt(np.maximum.reduceat(_max3(np.einsum("fkc,fkc->fk", offset, offset)), starts))
-        m = s_sum - (a_sum[:, :, None] * centre[:, None, :]).reshape(n, 9)
-        e = expansion[n - 1:2 * n - 1]
-        e[:, 0, :3], e[:, 0, 3] = centre, radius
-        e[:, 1, :3], e[:, 1, 3] = a_sum, m[:, 0] + m[:, 4] + m[:, 8]
-        e[:, 2], e[:, 3] = m[:, 0:4], m[:, 4:8]
-    return expansion
 
 
 # -- helpers -------------------------------------------------------------------------------------
@@ -469,19 +437,19 @@ def _max3(a):
     return np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
 
 
-def _median_split_order(centroids, depth):
-    """Triangle order of a top-down median split along each node's longest centroid extent."""
+def _split_order(centroids, levels):
+    """Triangle order of a top-down split: every run starts[i] .. starts[i+1]-1 of each level (each
+    level refines the one before) sorted along its longest centroid extent, so the next level's
+    runs are compact pieces of it (halves at the median, or other fractions)."""
     f = len(centroids)
     order = np.arange(f)
-    for level in range(depth):
-        n = 1 << level
-        starts = (np.arange(n, dtype=np.int64) * f) >> level
-        node = np.repeat(np.arange(n), np.diff(np.append(starts, f)))
+    for starts in levels:
+        node = np.repeat(np.arange(len(starts)), np.diff(np.append(starts, f)))
         c = centroids[order]
         lo, hi = np.minimum.reduceat(c, starts, axis=0), np.maximum.reduceat(c, starts, axis=0)
         axis = np.argmax(hi - lo, axis=1)[node]
         key = (c[np.arange(f), axis] - lo[node, axis]) / np.maximum((hi - lo)[node, axis], 1e-300)
-        # node index + position in [0, 1) along its axis: one stable sort splits every node at once
+        # node index + position in [0, 1) along its axis: one stable sort orders every node at once
         order = order[np.argsort(node + np.minimum(key, 0.999999), kind="stable")]
     return order
 
