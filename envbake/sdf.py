@@ -108,7 +108,7 @@ def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progres
              f"winding consistent: {_yes(report['winding_consistent'])}, "
              f"degenerate faces skipped: {report['degenerate_skipped']}")
     if not report["watertight"]:
-        log.warning(f"sdf: {mesh_path}: the mesh is not watertight ({report['open_edges']} open edges); "
+        log.warning(f"sdf: {'mesh' if isinstance(mesh_path, Mesh) else mesh_path}: the mesh is not watertight ({report['open_edges']} open edges); "
                     f"the {options.sign} sign is a best guess there")
     volume, grid = bake(mesh, options, progress)
     encoded, encoding = _encode(volume, options.format, grid.voxel_size)
@@ -220,26 +220,9 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
     volume = rt.to_host(dist, (nz, ny, nx), np.float32)
 
     if options.sign == "winding":
-        expand = rt.to_device(bvh.expansion)
-        beta = np.float32(options.beta)
-        lattice = bricks + np.array([1, 1, 1, 0], np.int32)
-        corners = int(lattice[0] * lattice[1] * lattice[2])
-        corner_winding = rt.empty(4 * corners)
-        for start in range(0, corners, CHUNK_ITEMS):
-            count = min(CHUNK_ITEMS, corners - start)
-            rt.run("sdf_winding_lattice", (count,), wide, expand, packets, beta, origin,
-                   np.float32(BRICK * h), lattice, np.int32(start), corner_winding)
-        flags = rt.empty(voxels)
-        # A brick's corners lie BRICK*sqrt(3)/2 voxels from its centre; one voxel more keeps the
-        # surface well outside the brick.
-        clear_radius = np.float32((BRICK * math.sqrt(3.0) / 2.0 + 1.0) * h)
-        for start in range(0, items, CHUNK_ITEMS):
-            count = min(CHUNK_ITEMS, items - start)
-            rt.run("sdf_winding", (count,), wide, expand, packets, beta, origin, h, dims,
-                   bricks, np.int32(start), brick_dist, corner_winding, clear_radius,
-                   np.float32(WINDING_MARGIN), flags)
-            step(count)
-        inside = rt.to_host(flags, (nz, ny, nx), np.uint8).view(bool)
+        inside = _winding_sign(rt, bvh, wide, packets, options.beta, origin, h, grid.dims, volume,
+                               rt.to_host(brick_dist, tuple(bricks[2::-1]), np.float32), step)
+        step(total - done)  # the voxels that their brick or sub-brick decided
     elif options.sign == "parity":
         box = rt.to_device(bvh.bounds)
         bits = rt.to_device(np.zeros(voxels, np.uint8))
@@ -255,6 +238,86 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
     if inside is not None:
         np.negative(volume, out=volume, where=inside)
     return volume, grid
+
+
+def _winding_sign(rt, bvh, wide, packets, beta, origin, h, dims, distance, brick_dist, progress):
+    """Inside flags (|w| > 0.5), bool (nz, ny, nx), summing as few winding numbers as it can.
+
+    w is harmonic away from the surface, so a cell the surface cannot reach whose eight corners all
+    agree by more than WINDING_MARGIN takes their answer: first each brick whose centre is farther
+    from the mesh than its half diagonal plus a voxel, then each 2^3-voxel sub-brick of the bricks
+    left, with the same rule (its centre's distance bounded below by its voxels' exact distances,
+    less half a voxel diagonal), its corners summed only where needed. Every other voxel sums its
+    own winding number.
+    """
+    nx, ny, nz = dims
+    beta = np.float32(beta)
+
+    def winding_at(base, spacing, shape, index, report=False):
+        """Winding numbers at the lattice points base + (x, y, z) * spacing, flat index x fastest."""
+        index = np.ascontiguousarray(index, np.int32)
+        out = rt.empty(4 * len(index))
+        device_index = rt.to_device(index)
+        lattice = np.array([shape[2], shape[1], shape[0], 0], np.int32)
+        for start in range(0, len(index), CHUNK_ITEMS):
+            count = min(CHUNK_ITEMS, len(index) - start)
+            rt.run("sdf_winding_points", (count,), wide, expand, packets, beta, base, np.float32(spacing),
+                   lattice, np.int32(start), np.int32(len(index)), device_index, out)
+            if report:
+                progress(count)
+        return rt.to_host(out, (len(index),), np.float32)
+
+    expand = rt.to_device(bvh.expansion)
+    cells = brick_dist.shape
+    corners = (cells[0] + 1, cells[1] + 1, cells[2] + 1)
+    coarse = winding_at(origin, BRICK * h, corners, np.arange(np.prod(corners))).reshape(corners)
+    clear = brick_dist > np.float32((BRICK * math.sqrt(3.0) / 2.0 + 1.0) * h)
+    state = np.where(clear, _corner_vote(coarse), -1)  # per brick: 1 inside, 0 outside, -1 open
+
+    sub = (-(-nz // 2), -(-ny // 2), -(-nx // 2))
+    nearest = np.full((2 * sub[0], 2 * sub[1], 2 * sub[2]), -np.inf, np.float32)
+    nearest[:nz, :ny, :nx] = distance
+    nearest = np.maximum(nearest[0::2], nearest[1::2])  # pairwise: numpy's multi-axis max is slow
+    nearest = np.maximum(nearest[:, 0::2], nearest[:, 1::2])
+    nearest = np.maximum(nearest[:, :, 0::2], nearest[:, :, 1::2])
+    open_brick = _expand(state, 2, sub) < 0
+    sub_clear = open_brick & (nearest - math.sqrt(3.0) / 2.0 * h > (math.sqrt(3.0) + 1.0) * h)
+    fine_shape = (sub[0] + 1, sub[1] + 1, sub[2] + 1)
+    needed = np.zeros(fine_shape, bool)
+    for dz, dy, dx in np.ndindex(2, 2, 2):
+        needed[dz:dz + sub[0], dy:dy + sub[1], dx:dx + sub[2]] |= sub_clear
+    fine = np.full(fine_shape, np.nan, np.float32)
+    listed = np.flatnonzero(needed)
+    fine.reshape(-1)[listed] = winding_at(origin, 2 * h, fine_shape, listed)
+    sub_state = np.where(sub_clear, _corner_vote(fine), -1)
+
+    voxel_state = _expand(state, BRICK, (nz, ny, nx))
+    voxel_state = np.where(voxel_state < 0, _expand(sub_state, 2, (nz, ny, nx)), voxel_state)
+    inside = voxel_state == 1
+    rest = np.flatnonzero(voxel_state < 0)
+    centre = origin + np.array([0.5, 0.5, 0.5, 0.0], np.float32) * h
+    inside.reshape(-1)[rest] = np.abs(winding_at(centre, h, (nz, ny, nx), rest, report=True)) > 0.5
+    return inside
+
+
+def _corner_vote(w):
+    """Per cell of a corner lattice w (z, y, x): 1 if all 8 corners have |w| > 0.5 + margin, 0 if
+    all have |w| < 0.5 - margin, else -1 (NaN corners never agree)."""
+    a = np.abs(w)
+    margin = np.float32(WINDING_MARGIN)
+    votes = []
+    for m in (a > np.float32(0.5) + margin, a < np.float32(0.5) - margin):
+        every = np.ones(tuple(n - 1 for n in w.shape), bool)
+        for dz, dy, dx in np.ndindex(2, 2, 2):
+            every &= m[dz:dz + every.shape[0], dy:dy + every.shape[1], dx:dx + every.shape[2]]
+        votes.append(every)
+    return np.where(votes[0], 1, np.where(votes[1], 0, -1)).astype(np.int8)
+
+
+def _expand(cells, factor, shape):
+    """Per-cell values repeated factor times along each axis, cropped to shape (z, y, x)."""
+    out = cells.repeat(factor, axis=0).repeat(factor, axis=1).repeat(factor, axis=2)
+    return out[:shape[0], :shape[1], :shape[2]]
 
 
 def make_grid(points, options: SdfOptions) -> Grid:

@@ -224,49 +224,20 @@ inline float winding_number(float3 p, float beta2, __global const float8 *wide,
     return omega * INV_4PI;
 }
 
-/* Winding number at the points origin + index * spacing of a dims.x * dims.y * dims.z lattice
- * (x fastest; first point = item_offset): the brick corners, which decide whole bricks below. */
-__kernel void sdf_winding_lattice(__global const float8 *wide, __global const float8 *expand,
-                                  __global const float8 *packets, float beta,
-                                  float4 origin, float spacing, int4 dims, int item_offset,
-                                  __global float *winding)
+/* Winding numbers at listed points of a lattice: point index[i] (x fastest over `dims`) sits at
+ * base + (x, y, z) * spacing. The host lists brick corners, sub-brick corners and the voxels
+ * that neither decides (envbake/sdf.py _winding_sign). */
+__kernel void sdf_winding_points(__global const float8 *wide, __global const float8 *expand,
+                                 __global const float8 *packets, float beta, float4 base,
+                                 float spacing, int4 dims, int item_offset, int count,
+                                 __global const int *index, __global float *winding)
 {
     int i = get_global_id(0) + item_offset;
-    if (i >= dims.x * dims.y * dims.z) return;
-    float3 p = origin.xyz + (float3)((float)(i % dims.x), (float)((i / dims.x) % dims.y),
-                                     (float)(i / (dims.x * dims.y))) * spacing;
+    if (i >= count) return;
+    int j = index[i];
+    float3 p = base.xyz + (float3)((float)(j % dims.x), (float)((j / dims.x) % dims.y),
+                                   (float)(j / (dims.x * dims.y))) * spacing;
     winding[i] = winding_number(p, beta * beta, wide, expand, packets);
-}
-
-/* Inside flag (|w| > 0.5) of every voxel. A brick the surface cannot reach (its centre is farther
- * from the mesh than `clear_radius`, so w is harmonic over it) whose eight corners all agree by more
- * than `margin` takes their answer; every other voxel sums its own winding number. */
-__kernel void sdf_winding(__global const float8 *wide, __global const float8 *expand,
-                          __global const float8 *packets, float beta,
-                          float4 origin, float h, int4 dims, int4 bricks, int item_offset,
-                          __global const float *brick_dist, __global const float *corner_winding,
-                          float clear_radius, float margin, __global uchar *inside)
-{
-    int brick;
-    int4 v;
-    if (!brick_voxel(get_global_id(0) + item_offset, dims, bricks, &brick, &v)) return;
-    int out = (v.z * dims.y + v.y) * dims.x + v.x;
-    if (brick_dist[brick] > clear_radius) {
-        int cx = brick % bricks.x, cy = (brick / bricks.x) % bricks.y, cz = brick / (bricks.x * bricks.y);
-        int sx = bricks.x + 1, sy = bricks.y + 1;
-        int in = 0, outside = 0;
-        for (int k = 0; k < 8; ++k) {
-            float w = fabs(corner_winding[(cx + (k & 1)) + sx * ((cy + ((k >> 1) & 1)) + sy * (cz + (k >> 2)))]);
-            in += w > 0.5f + margin;
-            outside += w < 0.5f - margin;
-        }
-        if (in == 8 || outside == 8) {
-            inside[out] = in == 8;
-            return;
-        }
-    }
-    float3 p = voxel_centre(v, origin, h);
-    inside[out] = fabs(winding_number(p, beta * beta, wide, expand, packets)) > 0.5f;
 }
 
 /* Edge function of p against edge (e0, e1) in 2D, evaluated with the edge's endpoints in a fixed

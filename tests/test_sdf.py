@@ -121,6 +121,17 @@ def test_mesh_against_brute_force(name):
     assert agree >= 0.999, agree
 
 
+def test_sign_of_every_voxel_against_exact_winding_number():
+    # Every voxel, not a sample: most are decided by their brick's or sub-brick's corners.
+    mesh = _mesh("suzanne")
+    volume, grid = _bake(mesh, resolution=36)
+    points = _all_centres(grid).reshape(-1, 3)
+    tri = mesh.vertices[mesh.faces]
+    w = ref.winding_number(points, tri).reshape(volume.shape)
+    far = np.abs(volume) > 0.5 * grid.voxel_size
+    assert ((volume < 0) == (np.abs(w) > 0.5))[far].mean() >= 0.999
+
+
 @pytest.mark.parametrize("name", ["spot", "sphere"])
 def test_lipschitz_on_watertight_meshes(name):
     if name == "sphere":
