@@ -256,6 +256,8 @@ def _winding_sign(rt, bvh, wide, packets, beta, origin, h, dims, distance, brick
     def winding_at(base, spacing, shape, index, report=False):
         """Winding numbers at the lattice points base + (x, y, z) * spacing, flat index x fastest."""
         index = np.ascontiguousarray(index, np.int32)
+        if len(index) == 0:
+            return np.empty(0, np.float32)
         out = rt.empty(4 * len(index))
         device_index = rt.to_device(index)
         lattice = np.array([shape[2], shape[1], shape[0], 0], np.int32)

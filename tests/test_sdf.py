@@ -79,6 +79,16 @@ def test_box_matches_closed_form():
     assert grid.dims == (40, 22 + 4, 29 + 4)  # H = 1/36: ceil(0.6 / H), ceil(0.8 / H) plus padding
 
 
+@pytest.mark.parametrize("resolution", [5, 8])
+def test_coarse_box_grid(resolution):
+    # so coarse that no sub-brick is left to decide by its corners
+    half = np.array([0.5, 0.3, 0.4])
+    box = trimesh.creation.box(extents=2 * half)
+    volume, grid = _bake(from_arrays(box.vertices, box.faces), resolution=resolution)
+    exact = ref.box_sdf(_all_centres(grid), half)
+    assert np.abs(volume - exact).max() <= 1e-4 * _diag(grid)
+
+
 @pytest.mark.parametrize("sign", ["winding", "parity"])
 def test_sphere_and_torus_within_faceting_error(sign):
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
