@@ -53,7 +53,7 @@ def from_arrays(vertices, faces, name="mesh") -> Mesh:
         raise InputError(name, "the mesh has no triangles")
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InputError(name, "a face refers to a vertex that does not exist")
-    used = np.unique(faces)
+    used = np.flatnonzero(np.bincount(faces.reshape(-1), minlength=len(vertices)))
     if not np.isfinite(vertices[used]).all():
         bad = int((~np.isfinite(vertices[used]).all(axis=1)).sum())
         raise InputError(name, f"{bad} vertices are NaN or infinite")
@@ -105,46 +105,48 @@ _OBJ_IGNORED = {"vt", "vn", "vp", "o", "g", "s", "l", "usemtl", "mtllib"}
 
 def _read_plain_obj(path: Path):
     """(vertices, faces) of an OBJ file of plain `v x y z` and `f i j k ...` records (positive
-    indices, polygons fanned as trimesh does); None for anything else, which trimesh then reads."""
+    indices, polygons fanned as trimesh does); None for anything else, which trimesh then reads.
+    Lines are told apart by their first two bytes in numpy: a Python loop over a 100k-line file
+    would cost more than the rest of the read."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError):
+        data = path.read_bytes() + b"\n"
+    except OSError:
         return None
-    if "\\\n" in text:  # line continuations
+    if b"\\\n" in data or b"\\\r\n" in data:  # line continuations
         return None
-    v_rows, f_rows, f_counts = [], [], []
-    for line in text.splitlines():
-        parts = line.split(None, 1)
-        if not parts or parts[0].startswith("#"):
-            continue
-        key = parts[0]
-        if key == "v":
-            v_rows.append(parts[1] if len(parts) > 1 else "")
-        elif key == "f":
-            refs = parts[1].split("#", 1)[0] if len(parts) > 1 else ""
-            f_rows.append(refs)
-            f_counts.append(len(refs.split()))
-        elif key not in _OBJ_IGNORED:
+    b = np.frombuffer(data, np.uint8)
+    ends = np.flatnonzero(b == 10)
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    first, second = b[starts], b[np.minimum(starts + 1, len(b) - 1)]
+    blank = (second == 32) | (second == 9)
+    is_v, is_f = (first == ord("v")) & blank, (first == ord("f")) & blank
+    for i in np.flatnonzero(~(is_v | is_f | (first == ord("#")) | (first == 10) | (first == 13))):
+        key = data[starts[i]:ends[i]].split(None, 1)  # the few other records: vt, vn, o, g, ...
+        if key and not key[0].startswith(b"#") and key[0].decode("latin-1") not in _OBJ_IGNORED:
             return None
-    if not v_rows or not f_rows:
+    if not is_v.any() or not is_f.any():
         return None
+    line = np.repeat(np.arange(len(starts)), ends - starts + 1)
+    body = np.arange(len(b)) - starts[line] >= 2  # past "v " / "f "; each line keeps its newline
     try:
-        vertices = np.array(" ".join(v_rows).split(), dtype=np.float64)
-    except ValueError:
+        v_text = b[is_v[line] & body].tobytes().decode("ascii")
+        f_text = b[is_f[line] & body].tobytes().decode("ascii")
+    except UnicodeDecodeError:
         return None
-    if len(vertices) != 3 * len(v_rows):  # w or colour columns: leave it to trimesh
+    vertices = _parse_numbers(v_text, np.float64)
+    if vertices is None or len(vertices) != 3 * int(is_v.sum()):  # w or colour columns: trimesh
         return None
-    f_text = re.sub(r"/\S*", "", "\n".join(f_rows))
-    counts = np.array(f_counts)
+    if "#" in f_text:  # trailing comments
+        f_text = re.sub(r"#[^\n]*", "", f_text)
+    f_text = re.sub(r"/\S*", "", f_text)
+    fb = np.frombuffer(f_text.encode("ascii"), np.uint8)
+    space = (fb == 32) | (fb == 9) | (fb == 13) | (fb == 10)
+    token = ~space & np.concatenate([[True], space[:-1]])
+    counts = np.bincount((np.cumsum(fb == 10) - (fb == 10))[token], minlength=int(is_f.sum()))
     if (counts < 3).any():
         return None
-    try:
-        with warnings.catch_warnings():  # a non-integer ends the parse early (a warning or an error)
-            warnings.simplefilter("ignore", DeprecationWarning)
-            index = np.fromstring(f_text, dtype=np.int64, sep=" ")
-    except ValueError:
-        return None
-    if len(index) != counts.sum() or index.min() < 1:  # also relative (negative) indices: trimesh
+    index = _parse_numbers(f_text, np.int64)
+    if index is None or len(index) != counts.sum() or index.min() < 1:  # relative indices: trimesh
         return None
     index -= 1
     if (counts == 3).all():
@@ -160,10 +162,26 @@ def _read_plain_obj(path: Path):
     return vertices.reshape(-1, 3), np.concatenate(faces)
 
 
+def _parse_numbers(text, dtype):
+    """Whitespace-separated numbers, or None if one does not parse."""
+    try:
+        with warnings.catch_warnings():  # a bad token ends the parse early (a warning or an error)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            return np.fromstring(text, dtype=dtype, sep=" ")
+    except ValueError:
+        return None
+
+
 def _weld(vertices, faces):
-    """Face indices into vertices merged by exact position."""
-    _, inverse = np.unique(vertices, axis=0, return_inverse=True)
-    return inverse.reshape(-1)[faces]
+    """Face indices into vertices merged by exact position (a lexicographic sort: np.unique over
+    rows is 4x slower)."""
+    order = np.lexsort(vertices.T[::-1])
+    ordered = vertices[order]
+    new = np.ones(len(vertices), bool)
+    new[1:] = (ordered[1:] != ordered[:-1]).any(axis=1)
+    inverse = np.empty(len(vertices), np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    return inverse[faces]
 
 
 def _non_degenerate(vertices, faces, welded):

@@ -170,7 +170,7 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
     if not isinstance(mesh, Mesh):
         from .mesh import from_arrays
         mesh = from_arrays(*mesh)
-    grid = make_grid(mesh.vertices[np.unique(mesh.faces)], options)
+    grid = make_grid(mesh.vertices[np.bincount(mesh.faces.reshape(-1), minlength=len(mesh.vertices)) > 0], options)
     nx, ny, nz = grid.dims
     voxels = nx * ny * nz
     if voxels > options.max_voxels:
