@@ -75,11 +75,11 @@ def run(report):
         for k in range(1, levels):
             n = n0 >> k
             r = pf.roughness_of(k, levels)
-            plan = pf._plan_level(k, n, r * r, options.samples, n0)
+            plan = pf._plan_level(k, n, r * r, options.samples, n0, ndf=options.ndf)
             t = median_time(lambda: pf.bake_level(split, options.ndf, k, levels, options.samples, n0), 3)
             report(f"prefilter level {k} (n={n}, r={r:.3f}) {plan.method}", seconds=t,
                    mterms_per_s_estimated=6 * n * n * (plan.cost + sun_count) / t / 1e6,
-                   scales=" ".join(f"{m}:{'all' if c is None else round(c, 3)}" for m, c in plan.scales) or plan.mip_size)
+                   scales=" ".join(f"{m}:{'all' if c is None else round(c, 3)}@{size}" for m, c, size in plan.scales) or plan.mip_size)
 
         # FIS (--method fis): the kernel's samples per second on the fine levels at full size.
         fis_samples = fis_seconds = 0.0

@@ -48,9 +48,13 @@ class CubemapOptions:
 
 CUBEMAP_DEFAULTS = CubemapOptions()
 
-# Lookups per source pixel across a texel's footprint: measured 99th percentile 0.9 % on forest.exr
-# at 256² from 1024 × 512 (2.0: 2.7 %, over the 2 % bar).
+# Lookups per source pixel across a texel's footprint, for footprints of up to DENSITY_FOOTPRINT
+# source pixels: measured 99th percentile 0.9 % on forest.exr at 256² from 1024 × 512 (2.0: 2.7 %,
+# over the 2 % bar). Larger footprints need fewer per pixel (the error lives at the footprint's
+# edge, a shrinking share of it): density × sqrt(DENSITY_FOOTPRINT / footprint); forest at 256²
+# from 2048 × 1024 (pixel-doubled): 99th percentile 0.79 % with 7 × 7 lookups, 0.36 % with 4 × 25.
 SUPERSAMPLE_DENSITY = 3.5
+DENSITY_FOOTPRINT = 1.3
 MAX_SUPERSAMPLE = 8  # lookups per texel side; beyond this, bake at twice the size and filter down
 
 
@@ -133,12 +137,15 @@ def _supersampling(env: Environment, face_size: int) -> tuple[int, int]:
     """(k, n): sub-samples per texel side at the face centre, and the size to bake level 0 at.
 
     A texel of an n-face spans about 2/n radians at the face centre; source pixels span 2π/W
-    (equirect) or 2/m (cube). k puts SUPERSAMPLE_DENSITY lookups per source pixel across a texel
+    (equirect) or 2/m (cube). k puts about SUPERSAMPLE_DENSITY lookups per source pixel across a
+    texel of up to DENSITY_FOOTPRINT pixels, fewer per pixel across larger texels.
     """
     pixel = 2 * math.pi / env.width if env.equirect is not None else 2.0 / env.faces.shape[1]
     n = face_size
     while True:
-        k = max(2, math.ceil(SUPERSAMPLE_DENSITY * (2.0 / n) / pixel))
+        footprint = (2.0 / n) / pixel  # source pixels across a texel at the face centre
+        density = SUPERSAMPLE_DENSITY * min(1.0, math.sqrt(DENSITY_FOOTPRINT / footprint))
+        k = max(2, math.ceil(density * footprint - 1e-9))
         if k <= MAX_SUPERSAMPLE:
             return k, n
         n *= 2

@@ -17,7 +17,9 @@ tail is exact. The rest is filtered per level by the cheapest method that meets 
 output small (rough levels), and a multi-scale "cascade" sum for the fine levels — the same sum with
 the lobe split by a smooth partition of unity into caps around n, the peak summed over a fine mip
 and the wide GGX tail over coarser ones, each cap culled to its bounding box on every face (cmft's
-windowing, made exact for long tails). Filtered importance sampling (Křivánek & Colbert 2008:
+windowing, made exact for long tails). A coarse scale's term vanishes near n, so it varies slowly
+with n: it is evaluated on a coarser output cube and read back with seamless bicubic filtering
+(the idea of a fast multipole sum: far texels are seen at low resolution from a coarse grid). Filtered importance sampling (Křivánek & Colbert 2008:
 Hammersley NDF samples, each read from the rest mip chosen by its pdf against the texel solid
 angle) is kept as method="fis": cheaper, but at affordable sample counts its noise breaks the error
 bars on high-contrast HDRIs. Irradiance is the exact cosine sum over a small rest mip plus the sun
@@ -36,7 +38,7 @@ from typing import Callable
 import numpy as np
 
 from . import __version__, containers, runtime
-from .cubemap import CubemapOptions, bake, inf_value_for, source_record, to_format_channels
+from .cubemap import CubemapOptions, _tile, bake, inf_value_for, source_record, to_format_channels
 from .cubemap import write as write_cubemap
 from .errors import OptionError
 from .fileio import write_json
@@ -93,10 +95,8 @@ MAX_SUN_TEXELS = 1024      # longest sun list: its exact sum costs outputs x thi
 SUN_CONTRAST = 16.0        # texels brighter than this x the median luminance go (partly) to the sun list
 EXACT_TEXELS_PER_LOBE = 8  # exact sums run on the smallest mip with this many texels across the lobe
 CASCADE_TEXELS_PER_LOBE = 4  # cascade: its finest mip has this many texels across the lobe
-CASCADE_RADIUS_TEXELS = 12 # cascade: each scale's cap spans this many of its texels (radius)
-CASCADE_MAX_RADIUS = 0.4   # cascade: caps stop growing here (radians); the last scale covers the sphere
 CASCADE_MIN_MIP = 8        # cascade: coarsest mip (the whole-sphere scale)
-CASCADE_FINAL_DROP = 0     # cascade: the whole-sphere scale is this many mips below the last cap's
+CASCADE_MIN_OUTPUT = 8     # cascade: smallest output face a scale is evaluated on
 FIS_SAMPLE_COST = 16       # one FIS sample (bilinear cube read) costs about this many exact-sum terms on PoCL
 LOD_BIAS = -1.0            # FIS mip offset from the pdf footprint: Colbert & Křivánek use +1, which blurs
                            # (sunset.exr, 64 samples: median error 4.8 % at +1, 1.8 % at 0, 0.9 % at -1)
@@ -238,15 +238,23 @@ def bake_level(split: SunSplit, ndf: str, k: int, levels: int, samples: int, n0:
     lobe = np.int32(_LOBES[ndf])
     norm = np.float32(lobe_integral(ndf, alpha))
     out = rt.empty(6 * n * n * 16)
-    plan = _plan_level(k, n, alpha, samples, n0, method)
+    plan = _plan_level(k, n, alpha, samples, n0, method, ndf)
     if plan.method == "cascade":
+        # Each scale's partial sums on its own (coarser) output cube, then one combining pass.
         index = {lv.shape[1]: i for i, lv in enumerate(rest_chain.levels)}
-        scale_mip = np.array([index[m] for m, _ in plan.scales], np.int32)
-        caps = np.array([[math.cos(r / 2), math.cos(r), math.sin(r), 0.0] if r is not None else [-2.0, -3.0, 0.0, 0.0]
-                         for _, r in plan.scales], np.float32)
-        rt.run("prefilter_cascade", (n, n, 6), rest_chain.buffer, rest_chain.tables(device), rest_chain.mips,
-               rt.to_device(scale_mip), rt.to_device(caps), np.int32(len(caps)), lobe, a2,
-               sun_dir, sun_rgb, sun_count, np.int32(n), out)
+        offsets = np.cumsum([0] + [6 * size * size for _, _, size in plan.scales])
+        partials = rt.empty(int(offsets[-1]) * 16)
+        planes, stride = rest_chain.planes(device)
+        prev = _NO_CAP
+        for (m, radius, size), start in zip(plan.scales, offsets):
+            cap = _cap(radius)
+            rt.run("prefilter_scale", (size, size, 6), planes, np.int32(stride),
+                   np.int32(rest_chain.offsets[index[m]]), np.int32(m), cap, prev, lobe, a2, np.int32(size),
+                   partials, np.int32(start), local_size=_tile(size))
+            prev = cap
+        parts = np.array([[start, size] for (_, _, size), start in zip(plan.scales, offsets)], np.int32)
+        rt.run("prefilter_combine", (n, n, 6), partials, rt.to_device(parts), np.int32(len(parts)),
+               lobe, a2, sun_dir, sun_rgb, sun_count, np.int32(n), out)
     elif plan.method == "exact":
         table = rt.to_device(texel_table(plan.mip_size, device))
         values = rt.to_device(rest_chain.levels[int(math.log2(n0 // plan.mip_size))])
@@ -398,11 +406,12 @@ class _Plan:
     method: str                 # "exact", "cascade" or "fis"
     mip_size: int = 0           # exact: the rest mip summed over
     samples: int = 0            # fis: samples per texel
-    scales: tuple = ()          # cascade: (mip size, cap radius or None for the whole sphere) per scale
+    scales: tuple = ()          # cascade: (mip size, cap radius or None for the whole sphere, output size)
     cost: float = 0.0           # lobe terms per output texel (FIS: samples x FIS_SAMPLE_COST)
 
 
-def _plan_level(k: int, n: int, alpha: float, samples: int, source_size: int, method: str = "auto") -> _Plan:
+def _plan_level(k: int, n: int, alpha: float, samples: int, source_size: int, method: str = "auto",
+                ndf: str = "ggx") -> _Plan:
     """The cheapest method for level k (n-face, roughness α) among those that meet the accuracy bars.
 
     exact: the whole-sphere sum on the smallest mip with EXACT_TEXELS_PER_LOBE texels across the lobe's
@@ -426,19 +435,55 @@ def _plan_level(k: int, n: int, alpha: float, samples: int, source_size: int, me
         fis = _Plan("fis", samples=per_texel, cost=float(per_texel * FIS_SAMPLE_COST))
         return exact if exact.cost <= fis.cost else fis
     m = coarsest_mip(CASCADE_TEXELS_PER_LOBE)
-    scales, cost, radius = [], 0.0, CASCADE_RADIUS_TEXELS * 2.0 / m
-    while radius < CASCADE_MAX_RADIUS and m // 2 >= CASCADE_MIN_MIP:
-        scales.append((m, radius))
-        cost += 4.0 * CASCADE_RADIUS_TEXELS ** 2 * 1.5  # the cap's bounding boxes, with some faces whole
+    shape = _cascade_shape(ndf, alpha)
+    scales, cost, radius = [], 0.0, shape.radius_texels * 2.0 / m
+    while radius < shape.max_radius and m // 2 >= CASCADE_MIN_MIP:
+        size = shape.output_size(m, n) if scales else n  # the finest scale holds the peak: full size
+        scales.append((m, radius, size))
+        cost += 6.0 * shape.radius_texels ** 2 * (size / n) ** 2  # the cap's bounding boxes
         m //= 2
         radius *= 2
-    m = max(CASCADE_MIN_MIP, m >> CASCADE_FINAL_DROP) if scales else m
-    scales.append((m, None))
-    cost += 6.0 * m * m
+    size = shape.output_size(m, n)
+    scales.append((m, None, size))
+    cost += 6.0 * m * m * (size / n) ** 2 + len(scales)
     cascade = _Plan("cascade", scales=tuple(scales), cost=cost)
     if len(scales) == 1:  # no cap fits: the lobe is wide, and the exact sum (finer mip) is the one that meets the bars
         return exact
     return exact if exact.cost <= cascade.cost else cascade
+
+
+@dataclass(frozen=True)
+class _CascadeShape:
+    radius_texels: int         # each scale's cap spans this many of its mip's texels (radius)
+    output_shift: int | None   # scales after the first are evaluated on (mip size >> this)² output
+                               # faces and interpolated; None: every scale at the level's size
+    max_radius: float          # caps stop growing here (radians); the last scale covers the sphere
+
+    def output_size(self, m: int, n: int) -> int:
+        """Output face size a scale on mip m is evaluated at: its term vanishes within a few of m's
+        texels of n (the partition), so it varies slowly; prefilter_combine interpolates it."""
+        return n if self.output_shift is None else min(n, max(CASCADE_MIN_OUTPUT, m >> self.output_shift))
+
+
+def _cascade_shape(ndf: str, alpha: float) -> _CascadeShape:
+    """Cascade shape per lobe, the cheapest that met the bars on the shared HDRIs at 256² (studio.exr
+    is the hardest: lights 2·10⁴ x its median)."""
+    if ndf == "beckmann":  # a Gaussian shoulder that reaches well into the coarse scales: no interpolation
+        return _CascadeShape(12, None, 0.4)
+    if alpha < 0.25 ** 2:  # r < 0.25: bars twice as wide (studio.exr level 1: p99 4.9 % at 8, 8.7 % at 6)
+        return _CascadeShape(8, 1, 0.8)
+    return _CascadeShape(10, 0, 0.8)  # studio.exr levels 2-4: p99 2.9 % (bilinear combine: 6.4 %)
+
+
+_NO_CAP = np.array([3.0, 2.0, 0.0, 1.0], np.float32)  # "previous scale" of the first: s_(-1) = 0
+
+
+def _cap(radius: float | None) -> np.ndarray:
+    """(cos(R / 2), cos R, sin R, 1 / (cos(R / 2) - cos R)) of a cascade cap; None: the whole sphere."""
+    if radius is None:
+        return np.array([-2.0, -3.0, 0.0, 1.0], np.float32)
+    lo, hi = math.cos(radius), math.cos(radius / 2)
+    return np.array([hi, lo, math.sin(radius), 1.0 / (hi - lo)], np.float32)
 
 
 @dataclass
@@ -446,14 +491,22 @@ class _RestChain:
     buffer: object          # every mip of the rest, level 0 first, concatenated
     mips: object            # int2 (offset, size) per mip, on the device
     levels: list[np.ndarray]
-    _tables: dict = field(default_factory=dict)
+    offsets: list[int]      # texel offset of each mip in `buffer`
+    _planes: dict = field(default_factory=dict)
 
-    def tables(self, device: str | None = None):
-        """Texel tables (direction, solid angle) of every mip, concatenated like `buffer`, on the device."""
-        if device not in self._tables:
-            flat = np.concatenate([texel_table(lv.shape[1], device).reshape(-1, 4) for lv in self.levels])
-            self._tables[device] = runtime.get(device).to_device(flat)
-        return self._tables[device]
+    def planes(self, device: str | None = None):
+        """(buffer, stride): every mip's texel directions and solid angles and its radiance as seven
+        float planes (x, y, z, Ω, r, g, b), concatenated like `buffer`, on the device; the cascade
+        reads them four texels per load."""
+        if device not in self._planes:
+            table = np.concatenate([texel_table(lv.shape[1], device).reshape(-1, 4) for lv in self.levels])
+            rgb = np.concatenate([lv.reshape(-1, 4)[:, :3] for lv in self.levels])
+            stride = len(table) + 4  # a four-texel load at a row's end stays inside its plane
+            planes = np.zeros((7, stride), np.float32)
+            planes[:4, :len(table)] = table.T
+            planes[4:, :len(table)] = rgb.T
+            self._planes[device] = (runtime.get(device).to_device(planes), stride)
+        return self._planes[device]
 
 
 def _rest_chain(rt, rest: np.ndarray) -> _RestChain:
@@ -469,7 +522,7 @@ def _rest_chain(rt, rest: np.ndarray) -> _RestChain:
     flat = np.concatenate([lv.reshape(-1, 4) for lv in levels])
     offsets = np.cumsum([0] + [lv.shape[1] ** 2 * 6 for lv in levels[:-1]])
     mips = np.array([[o, lv.shape[1]] for o, lv in zip(offsets, levels)], np.int32)
-    return _RestChain(rt.to_device(flat), rt.to_device(mips), levels)
+    return _RestChain(rt.to_device(flat), rt.to_device(mips), levels, [int(o) for o in offsets])
 
 
 def _radical_inverse(bits: np.ndarray) -> np.ndarray:
@@ -502,9 +555,10 @@ def _manifest(env: Environment, options: PrefilterOptions, levels: int, paths: d
         r = roughness_of(k, levels)
         entry = {"level": k, "size": n >> k, "roughness": r, "alpha": r * r, "method": "mirror"}
         if k:
-            plan = _plan_level(k, n >> k, r * r, options.samples, n, options.method)
+            plan = _plan_level(k, n >> k, r * r, options.samples, n, options.method, options.ndf)
             details = {"fis": {"samples": plan.samples}, "exact": {"source_mip_size": plan.mip_size},
-                       "cascade": {"scales": [{"mip_size": m, "cap_radians": r} for m, r in plan.scales]}}
+                       "cascade": {"scales": [{"mip_size": m, "cap_radians": r, "output_size": size}
+                                               for m, r, size in plan.scales]}}
             entry.update({"method": plan.method, **details[plan.method]})
         spec["levels"].append(entry)
     manifest = {

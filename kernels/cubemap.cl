@@ -8,7 +8,7 @@ inline float face_jacobian(float sc, float tc)
     return rsqrt(r2 * r2 * r2);
 }
 
-#define TILE 6  /* source pixels per side cached per texel by the equirect fast path */
+#define TILE 8  /* source pixels per side cached per texel by the equirect fast path */
 
 /* The k x k sub-sample grid of texel (i, j): sub-sample (a, b) sits at face coordinates
  * (sc0 + offset(a), tc0 + offset(b)) around the texel centre (sc0, tc0). */

@@ -23,8 +23,7 @@ inline float lobe_weight(int lobe, float a2, float3 n, float3 l)
     if (lobe == LOBE_COSINE)
         return nl;
     /* |n + l|^2 = 2 + 2 n.l, so n.h = (1 + n.l) / |n + l| = sqrt((1 + n.l) / 2). */
-    float nh = sqrt(0.5f * (1.0f + nl));
-    return ndf_eval(lobe, a2, nh) * nl;
+    return ndf_eval_cos2(lobe, a2, 0.5f * (1.0f + nl)) * nl;
 }
 
 /* Unit direction of texel (i, j) of `face` in an n-face cube. */
@@ -117,118 +116,195 @@ __kernel void prefilter_exact(__global const float4 *table, __global const float
     out[(face * n + j) * n + i] = result;
 }
 
-/* Face-plane coordinates (sc, tc) of direction d on `face` (d in front of that face's plane). */
-inline float2 face_coords(int face, float3 d)
+/* Components of d along face f's axis and its gnomonic axes: face coordinates are (d.u, d.v) / d.a
+ * (the major-axis table of common.h). */
+inline float3 face_axes(int face, float3 d)
 {
     switch (face) {
-    case 0: return (float2)(-d.z, -d.y) / d.x;
-    case 1: return (float2)(d.z, -d.y) / -d.x;
-    case 2: return (float2)(d.x, d.z) / d.y;
-    case 3: return (float2)(d.x, -d.z) / -d.y;
-    case 4: return (float2)(d.x, -d.y) / d.z;
-    default: return (float2)(-d.x, -d.y) / -d.z;
+    case 0: return (float3)(-d.z, -d.y, d.x);
+    case 1: return (float3)(d.z, -d.y, -d.x);
+    case 2: return (float3)(d.x, d.z, d.y);
+    case 3: return (float3)(d.x, -d.z, -d.y);
+    case 4: return (float3)(d.x, -d.y, d.z);
+    default: return (float3)(-d.x, -d.y, -d.z);
     }
 }
 
-inline float face_axis_dot(int face, float3 d)
+/* Whether a cap (centre components cu along a face axis u, ca along the face normal a; sin of its
+ * radius s) holds directions beyond the face line u-coordinate = x: the plane through that line has
+ * unit normal (u - x a) / sqrt(1 + x^2), and a cap reaches past a plane when its centre is within
+ * 90 degrees + radius of the normal. */
+inline float cap_beyond(float cu, float ca, float s, float x)
 {
-    float v = face < 2 ? d.x : (face < 4 ? d.y : d.z);
-    return (face & 1) ? -v : v;
+    return (cu - x * ca) * rsqrt(1.0f + x * x) + s;
 }
 
-/* 1 for cos(theta) >= c_hi, 0 for cos(theta) <= c_lo, smooth in between. */
-inline float ramp(float c, float c_lo, float c_hi)
+/* The largest face coordinate in [-1, 1] the cap reaches (bisection to 2^-10, rounded outward), or
+ * -2 when it reaches no part of [-1, 1]. */
+inline float cap_upper(float cu, float ca, float s)
 {
-    float x = clamp((c - c_lo) / (c_hi - c_lo), 0.0f, 1.0f);
+    if (cap_beyond(cu, ca, s, 1.0f) > 0.0f)
+        return 1.0f;
+    if (cap_beyond(cu, ca, s, -1.0f) <= 0.0f)
+        return -2.0f;
+    float lo = -1.0f, hi = 1.0f;
+    for (int it = 0; it < 11; ++it) {
+        float mid = 0.5f * (lo + hi);
+        if (cap_beyond(cu, ca, s, mid) > 0.0f)
+            lo = mid;
+        else
+            hi = mid;
+    }
+    return hi;
+}
+
+/* Smoothstep of (c - cap.y) * cap.w clamped to [0, 1]: 1 inside the cap's half radius, 0 outside it.
+ * cap = (cos(R / 2), cos R, sin R, 1 / (cos(R / 2) - cos R)); the whole sphere is (-2, -3, 0, 1) and
+ * "no cap" (3, 2, 0, 1), so neither needs a branch. */
+inline float cap_ramp(float c, float4 cap)
+{
+    float x = clamp((c - cap.y) * cap.w, 0.0f, 1.0f);
     return x * x * (3.0f - 2.0f * x);
 }
 
-#define RING_POINTS 12
+inline float4 cap_ramp4(float4 c, float4 cap)
+{
+    float4 x = clamp((c - cap.y) * cap.w, 0.0f, 1.0f);
+    return x * x * (3.0f - 2.0f * x);
+}
 
-/* Multi-scale windowed convolution: the exact lobe sum, evaluated at scale j on rest mip scale_mip[j]
- * over the cap theta < R_j only, with a smooth partition of unity between scales:
- * phi_j = s_j - s_(j-1), s_j = 1 inside R_j / 2, 0 outside R_j (scale_cap[j] = (cos(R_j / 2), cos R_j,
- * sin R_j)); the last scale covers the whole sphere (scale_cap.y < -1). The fine scale sees the lobe's
- * peak at full resolution, coarser mips its wide tail, and every term is exact, so there is no noise.
- * tables: cube_texel_table of every mip, concatenated like `chain`. Global size (n, n, 6). */
-__kernel void prefilter_cascade(__global const float4 *chain, __global const float4 *tables,
-                                __global const int2 *mips, __global const int *scale_mip,
-                                __global const float4 *scale_cap, int scale_count, int lobe, float a2,
+/* D at four values of (n.h)^2 (see ndf_eval_cos2). */
+inline float4 ndf_eval_cos2_4(int lobe, float a2, float4 c2)
+{
+    if (lobe == LOBE_GGX) {
+        float4 d = c2 * (a2 - 1.0f) + 1.0f;
+        return a2 / (PI_F * d * d);
+    }
+    float4 t2 = (1.0f - c2) / c2;
+    return exp(-t2 / a2) / (PI_F * a2 * c2 * c2);
+}
+
+/* One scale of the multi-scale windowed convolution. The exact lobe sum is split over scales by a
+ * smooth partition of unity in theta = angle(n, l): phi_j = s_j - s_(j-1), s_j = cap_ramp(n.l, cap_j)
+ * (prev: the previous scale's cap). Scale j sums its term over the cap theta < R_j on one rest mip
+ * (face size m, first texel `base` in `planes`: seven float planes of `stride` values each, texel
+ * direction x, y, z, solid angle, radiance r, g, b, of every rest mip concatenated). phi_j
+ * vanishes inside R_(j-1) / 2, so away from the finest scale the term varies slowly with n and is
+ * evaluated on a coarser output cube, then interpolated (prefilter_combine). Each texel walks the
+ * bounding box of its cap on every face it reaches (cmft's windowing).
+ * out[out_base + texel] = (sum of L w phi_j over rgb, sum of w phi_j). Global size (n, n, 6). */
+__kernel void prefilter_scale(__global const float *planes, int stride, int base, int m,
+                              float4 cap, float4 prev, int lobe, float a2, int n, __global float4 *out,
+                              int out_base)
+{
+    int i = get_global_id(0), j = get_global_id(1), face = get_global_id(2);
+    __global const float *px = planes + base, *py = px + stride, *pz = py + stride, *pw = pz + stride;
+    __global const float *pr = pw + stride, *pg = pr + stride, *pb = pg + stride;
+    float3 nrm = texel_dir(face, i, j, n);
+    float4 sr = (float4)(0.0f), sg = (float4)(0.0f), sb = (float4)(0.0f), sw = (float4)(0.0f);
+    int whole = cap.y < -1.5f;
+    float reach = cos(acos(clamp(cap.y, -1.0f, 1.0f)) + 0.9553166f);
+    for (int f = 0; f < 6; ++f) {
+        /* n.l is linear on the face plane, so a face whose four corners lie behind n adds nothing */
+        if (dot(nrm, face_dir(f, -1.0f, -1.0f)) <= 0.0f && dot(nrm, face_dir(f, 1.0f, -1.0f)) <= 0.0f &&
+            dot(nrm, face_dir(f, -1.0f, 1.0f)) <= 0.0f && dot(nrm, face_dir(f, 1.0f, 1.0f)) <= 0.0f)
+            continue;
+        int i0 = 0, i1 = m - 1, j0 = 0, j1 = m - 1;
+        float3 c = face_axes(f, nrm);  /* (u, v, a) components of n on this face */
+        if (!whole) {
+            if (c.z < reach)
+                continue;  /* the cap cannot reach this face (face pyramid: 54.7 degrees) */
+            if (c.z > 0.0f) {
+                /* The cap's extent along each face axis: its texels with centres inside lie in this box.
+                 * A cap wholly in front of the face plane projects to an ellipse whose extent is the pair
+                 * of roots of cap_beyond = 0; otherwise bisect. */
+                float s = cap.z, x_lo, x_hi, y_lo, y_hi;
+                float den = c.z * c.z - s * s;
+                if (den > 1e-3f) {
+                    float rx = s * sqrt(fmax(c.z * c.z + c.x * c.x - s * s, 0.0f));
+                    float ry = s * sqrt(fmax(c.z * c.z + c.y * c.y - s * s, 0.0f));
+                    x_lo = (c.x * c.z - rx) / den, x_hi = (c.x * c.z + rx) / den;
+                    y_lo = (c.y * c.z - ry) / den, y_hi = (c.y * c.z + ry) / den;
+                } else {
+                    x_hi = cap_upper(c.x, c.z, s), x_lo = -cap_upper(-c.x, c.z, s);
+                    y_hi = cap_upper(c.y, c.z, s), y_lo = -cap_upper(-c.y, c.z, s);
+                }
+                if (x_hi < -1.0f || x_lo > 1.0f || y_hi < -1.0f || y_lo > 1.0f)
+                    continue;
+                float half_m = 0.5f * (float)m;
+                i0 = clamp((int)floor((x_lo + 1.0f) * half_m), 0, m - 1);
+                i1 = clamp((int)floor((x_hi + 1.0f) * half_m), 0, m - 1);
+                j0 = clamp((int)floor((y_lo + 1.0f) * half_m), 0, m - 1);
+                j1 = clamp((int)floor((y_hi + 1.0f) * half_m), 0, m - 1);
+            }
+        }
+        /* four texels of a row per step, as float4 lanes (SIMD on CPUs); lanes past the row weigh 0 */
+        for (int jj = j0; jj <= j1; ++jj) {
+            int row = (f * m + jj) * m;
+            for (int ii = i0; ii <= i1; ii += 4) {
+                int at = row + ii;
+                float4 c = nrm.x * vload4(0, px + at) + nrm.y * vload4(0, py + at) + nrm.z * vload4(0, pz + at);
+                float4 phi = fmax(cap_ramp4(c, cap) - cap_ramp4(c, prev), 0.0f);
+                float4 cc = fmax(c, 0.0f);
+                float4 w = ndf_eval_cos2_4(lobe, a2, 0.5f + 0.5f * cc) * cc * vload4(0, pw + at) * phi;
+                w = select(w, (float4)(0.0f), (int4)(ii) + (int4)(0, 1, 2, 3) > (int4)(i1));
+                sr += w * vload4(0, pr + at);
+                sg += w * vload4(0, pg + at);
+                sb += w * vload4(0, pb + at);
+                sw += w;
+            }
+        }
+    }
+    float4 sum = (float4)(dot(sr, (float4)(1.0f)), dot(sg, (float4)(1.0f)), dot(sb, (float4)(1.0f)),
+                          dot(sw, (float4)(1.0f)));
+    out[out_base + (face * n + j) * n + i] = sum;
+}
+
+/* Catmull-Rom weights of the four taps around a sample at fraction t past tap 1. */
+inline float4 catmull_rom(float t)
+{
+    return (float4)(t * (-0.5f + t * (1.0f - 0.5f * t)), 1.0f + t * t * (-2.5f + 1.5f * t),
+                    t * (0.5f + t * (2.0f - 1.5f * t)), t * t * (-0.5f + 0.5f * t));
+}
+
+/* Seamless bicubic (Catmull-Rom) lookup of an n-face cube in direction d: taps off the face come
+ * from the neighbour face (cube_texel). A coarse scale's partial sums vary smoothly, and cubic
+ * interpolation follows them far closer than bilinear at the same grid. */
+inline float4 sample_cube_cubic(__global const float4 *cube, int n, float3 d)
+{
+    float s, t;
+    int face = dir_to_face(d, &s, &t);
+    float x = s * (float)n - 0.5f, y = t * (float)n - 0.5f;
+    float x0f = floor(x), y0f = floor(y);
+    float4 wx = catmull_rom(x - x0f), wy = catmull_rom(y - y0f);
+    float wxs[4] = {wx.x, wx.y, wx.z, wx.w}, wys[4] = {wy.x, wy.y, wy.z, wy.w};
+    int x0 = (int)x0f - 1, y0 = (int)y0f - 1;
+    float4 sum = (float4)(0.0f);
+    for (int b = 0; b < 4; ++b) {
+        float4 row = (float4)(0.0f);
+        for (int a = 0; a < 4; ++a)
+            row += wxs[a] * cube_texel(cube, n, face, x0 + a, y0 + b);
+        sum += wys[b] * row;
+    }
+    return sum;
+}
+
+/* A cascade level: the scales' partial sums (prefilter_scale outputs, concatenated; parts[p] =
+ * (offset, face size)) read with seamless bilinear filtering at each texel's direction, plus the
+ * exact sun sum, normalised by the summed weight. Global size (n, n, 6). */
+__kernel void prefilter_combine(__global const float4 *partials, __global const int2 *parts, int part_count,
+                                int lobe, float a2,
                                 __global const float4 *sun_dir, __global const float4 *sun_rgb, int sun_count,
                                 int n, __global float4 *out)
 {
     int i = get_global_id(0), j = get_global_id(1), face = get_global_id(2);
-    float3 nrm = texel_dir(face, i, j, n), t, b;
-    tangent_frame(nrm, &t, &b);
-    float4 sum = (float4)(0.0f);
-    float wsum = 0.0f;
-    float4 prev = (float4)(3.0f, 2.0f, 0.0f, 0.0f);  /* s_(-1) = 0 everywhere */
-    for (int sc = 0; sc < scale_count; ++sc) {
-        int2 mip = mips[scale_mip[sc]];
-        int m = mip.y;
-        __global const float4 *values = chain + mip.x;
-        __global const float4 *table = tables + mip.x;
-        float4 cap = scale_cap[sc];
-        int whole = cap.y < -1.5f;
-        float3 rim[RING_POINTS];
-        for (int k = 0; k < RING_POINTS; ++k) {
-            float a = (float)k * (2.0f * PI_F / RING_POINTS);
-            rim[k] = cap.y * nrm + cap.z * (cos(a) * t + sin(a) * b);
-        }
-        float reach = cos(acos(clamp(cap.y, -1.0f, 1.0f)) + 0.9553166f);
-        for (int f = 0; f < 6; ++f) {
-            /* n.l is linear on the face plane, so a face whose four corners lie behind n adds nothing */
-            if (dot(nrm, face_dir(f, -1.0f, -1.0f)) <= 0.0f && dot(nrm, face_dir(f, 1.0f, -1.0f)) <= 0.0f &&
-                dot(nrm, face_dir(f, -1.0f, 1.0f)) <= 0.0f && dot(nrm, face_dir(f, 1.0f, 1.0f)) <= 0.0f)
-                continue;
-            int i0 = 0, i1 = m - 1, j0 = 0, j1 = m - 1;
-            if (!whole) {
-                /* Bounding box of the cap on this face: the gnomonic image of a cap in front of the
-                 * plane is an ellipse, bounded by its rim; a rim behind the plane: take the whole face. */
-                if (face_axis_dot(f, nrm) < reach)
-                    continue;  /* the cap cannot reach this face (face pyramid: 54.7 degrees) */
-                float2 lo = (float2)(1e30f), hi = (float2)(-1e30f);
-                int behind = face_axis_dot(f, nrm) <= 0.0f;
-                for (int k = 0; k < RING_POINTS && !behind; ++k) {
-                    float3 p = rim[k];
-                    if (face_axis_dot(f, p) <= 1e-4f) {
-                        behind = 1;
-                    } else {
-                        float2 q = face_coords(f, p);
-                        lo = fmin(lo, q);
-                        hi = fmax(hi, q);
-                    }
-                }
-                if (!behind) {
-                    /* the rim polygon can fall short of the ellipse by R (1 - cos(15 deg)): pad one texel */
-                    if (lo.x > 1.0f || lo.y > 1.0f || hi.x < -1.0f || hi.y < -1.0f)
-                        continue;
-                    float half_m = 0.5f * (float)m;
-                    i0 = clamp((int)floor((lo.x + 1.0f) * half_m) - 1, 0, m - 1);
-                    i1 = clamp((int)floor((hi.x + 1.0f) * half_m) + 1, 0, m - 1);
-                    j0 = clamp((int)floor((lo.y + 1.0f) * half_m) - 1, 0, m - 1);
-                    j1 = clamp((int)floor((hi.y + 1.0f) * half_m) + 1, 0, m - 1);
-                }
-            }
-            for (int jj = j0; jj <= j1; ++jj) {
-                for (int ii = i0; ii <= i1; ++ii) {
-                    int idx = (f * m + jj) * m + ii;
-                    float4 d = table[idx];
-                    float c = dot(nrm, d.xyz);
-                    if (c <= 0.0f)
-                        continue;
-                    float phi = (whole ? 1.0f : ramp(c, cap.y, cap.x)) - ramp(c, prev.y, prev.x);
-                    if (phi <= 0.0f)
-                        continue;
-                    float w = lobe_weight(lobe, a2, nrm, d.xyz) * d.w * phi;
-                    sum += w * values[idx];
-                    wsum += w;
-                }
-            }
-        }
-        prev = cap;
+    float3 nrm = texel_dir(face, i, j, n);
+    float4 acc = (float4)(0.0f);
+    for (int p = 0; p < part_count; ++p) {
+        int2 part = parts[p];
+        acc += part.y == n ? partials[part.x + (face * n + j) * n + i] : sample_cube_cubic(partials + part.x, part.y, nrm);
     }
-    float4 result = (sum + sun_sum(lobe, a2, nrm, sun_dir, sun_rgb, sun_count, 1.0f)) / wsum;
+    float4 result = (acc + sun_sum(lobe, a2, nrm, sun_dir, sun_rgb, sun_count, 1.0f)) / acc.w;
     result.w = 1.0f;
     out[(face * n + j) * n + i] = result;
 }

@@ -143,6 +143,25 @@ def test_accuracy_against_footprint_reference(path):
     assert median <= 0.005 and p99 <= 0.02, (median, p99)
 
 
+def test_accuracy_with_large_footprints():
+    """A 2048 x 1024 source (forest.exr, pixels doubled: hard edges kept) at 256² faces: each texel
+    spans 2.5 source pixels, so k follows the large-footprint rule (7 x 7, not 4 x 5 x 5 at 512²);
+    the bar still holds against a 24 x 24 footprint reference."""
+    path = next((p for p in shared_hdris() if p.stem == "forest"), None)
+    if path is None:
+        pytest.skip("../shared/hdri/forest.exr is not present")
+    base = hdri.read_hdri(path)
+    img = np.ascontiguousarray(np.repeat(np.repeat(base.equirect, 2, 0), 2, 1))
+    env = hdri.Environment(base.path, base.sha256, img.shape[1], img.shape[0], base.layout, equirect=img)
+    assert cubemap._supersampling(env, 256) == (7, 256)
+    levels = cubemap.bake(env, 256, mips=False)
+    rng = np.random.default_rng(2)
+    f, i, j = rng.integers(0, 6, 4000), rng.integers(0, 256, 4000), rng.integers(0, 256, 4000)
+    expect = ref.footprint_average(img[..., :3], 256, f, i, j, k=24)
+    err = ref.relative_luminance_error(levels[0][f, j, i, :3], expect, 0.01 * np.median(ref.luminance(img[..., :3])))
+    assert np.median(err) <= 0.005 and np.percentile(err, 99) <= 0.02, (np.median(err), np.percentile(err, 99))
+
+
 def test_accuracy_on_radiance_hdr(tmp_path):
     hdris = shared_hdris()
     if not hdris:
