@@ -8,7 +8,7 @@ inline float face_jacobian(float sc, float tc)
     return rsqrt(r2 * r2 * r2);
 }
 
-#define TILE 8  /* source pixels per side cached per texel by the equirect fast path */
+#define TILE 8  /* source pixels per side under a texel's footprint in the equirect fast path */
 
 /* The k x k sub-sample grid of texel (i, j): sub-sample (a, b) sits at face coordinates
  * (sc0 + offset(a), tc0 + offset(b)) around the texel centre (sc0, tc0). */
@@ -66,30 +66,41 @@ inline int footprint_mean_tiled(__global const float4 *img, int w, int h, int fa
     float cx = uv.x * (float)w - 0.5f, cy = uv.y * (float)h - 0.5f;
     float ex = 0.5f * inv * (fabs(ju.x) + fabs(ju.y)), ey = 0.5f * inv * (fabs(jv.x) + fabs(jv.y));
     int x0 = (int)floor(cx - ex), y0 = (int)floor(cy - ey);
-    if ((int)floor(cx + ex) + 1 - x0 >= TILE || (int)floor(cy + ey) + 1 - y0 >= TILE)
+    int tw = (int)floor(cx + ex) + 2 - x0, th = (int)floor(cy + ey) + 2 - y0;  /* pixels the taps read */
+    if (tw > TILE || th > TILE)
         return 0;
     float4 tile[TILE * TILE];
-    for (int q = 0; q < TILE; ++q) {
-        int row = clamp(y0 + q, 0, h - 1) * w;
-        for (int c = 0; c < TILE; ++c) {
+    for (int q = 0; q < th; ++q) {
+        int row = y0 + q;
+        row = (row < 0 ? 0 : (row > h - 1 ? h - 1 : row)) * w;
+        for (int c = 0; c < tw; ++c) {
             int col = x0 + c;
             col = col < 0 ? col + w : (col >= w ? col - w : col);  /* wrap in u */
             tile[q * TILE + c] = img[row + col];
         }
     }
+    /* plain arithmetic in the loop: PoCL calls clamp/floor/mix out of line */
     float4 sum = (float4)(0.0f);
     float wsum = 0.0f;
+    float step = inv / (float)k, first = 0.5f * step - 0.5f * inv;
+    /* dOmega/dA = (1 + sc^2 + tc^2)^(-3/2) to first order across the texel, scaled to 1 at its centre
+     * (the second-order term is below (1.5 inv)^2 / 8 of it, and only weighs taps against each other) */
+    float r2c = 1.0f + sc0 * sc0 + tc0 * tc0, gs = -3.0f * sc0 / r2c, gt = -3.0f * tc0 / r2c;
     for (int b = 0; b < k; ++b) {
-        float ot = subsample_offset(b, k, inv);
+        float ot = first + (float)b * step;
         for (int a = 0; a < k; ++a) {
-            float os = subsample_offset(a, k, inv);
-            float wgt = face_jacobian(sc0 + os, tc0 + ot);
+            float os = first + (float)a * step;
+            float wgt = 1.0f + gs * os + gt * ot;
             float x = cx + ju.x * os + ju.y * ot - (float)x0;
             float y = cy + jv.x * os + jv.y * ot - (float)y0;
-            int xi = clamp((int)floor(x), 0, TILE - 2), yi = clamp((int)floor(y), 0, TILE - 2);
+            int xi = (int)x, yi = (int)y;  /* x, y >= 0: the tile starts below the footprint */
+            xi = xi < 0 ? 0 : (xi > tw - 2 ? tw - 2 : xi);
+            yi = yi < 0 ? 0 : (yi > th - 2 ? th - 2 : yi);
             float fx = x - (float)xi, fy = y - (float)yi;
             int o = yi * TILE + xi;
-            sum += wgt * mix(mix(tile[o], tile[o + 1], fx), mix(tile[o + TILE], tile[o + TILE + 1], fx), fy);
+            float4 top = tile[o] + (tile[o + 1] - tile[o]) * fx;
+            float4 bottom = tile[o + TILE] + (tile[o + TILE + 1] - tile[o + TILE]) * fx;
+            sum += wgt * (top + (bottom - top) * fy);
             wsum += wgt;
         }
     }

@@ -184,6 +184,14 @@ inline float4 ndf_eval_cos2_4(int lobe, float a2, float4 c2)
     return exp(-t2 / a2) / (PI_F * a2 * c2 * c2);
 }
 
+#define LOAD4(p, at) ((float4)((p)[at], (p)[(at) + 1], (p)[(at) + 2], (p)[(at) + 3]))
+
+inline float4 ggx4(float a2, float4 c2)
+{
+    float4 d = c2 * (a2 - 1.0f) + 1.0f;
+    return a2 / (PI_F * d * d);
+}
+
 /* One scale of the multi-scale windowed convolution. The exact lobe sum is split over scales by a
  * smooth partition of unity in theta = angle(n, l): phi_j = s_j - s_(j-1), s_j = cap_ramp(n.l, cap_j)
  * (prev: the previous scale's cap). Scale j sums its term over the cap theta < R_j on one rest mip
@@ -202,6 +210,7 @@ __kernel void prefilter_scale(__global const float *planes, int stride, int base
     __global const float *pr = pw + stride, *pg = pr + stride, *pb = pg + stride;
     float3 nrm = texel_dir(face, i, j, n);
     float4 sr = (float4)(0.0f), sg = (float4)(0.0f), sb = (float4)(0.0f), sw = (float4)(0.0f);
+    const float4 zero4 = (float4)(0.0f), one4 = (float4)(1.0f);
     int whole = cap.y < -1.5f;
     float reach = cos(acos(clamp(cap.y, -1.0f, 1.0f)) + 0.9553166f);
     for (int f = 0; f < 6; ++f) {
@@ -239,18 +248,38 @@ __kernel void prefilter_scale(__global const float *planes, int stride, int base
             }
         }
         /* four texels of a row per step, as float4 lanes (SIMD on CPUs); lanes past the row weigh 0 */
+        float half_m = 0.5f * (float)m, k2 = cap.y * cap.y;
         for (int jj = j0; jj <= j1; ++jj) {
             int row = (f * m + jj) * m;
-            for (int ii = i0; ii <= i1; ii += 4) {
+            int r0 = i0, r1 = i1;
+            if (!whole) {
+                /* the row's chord of the cap: (x cu + e)^2 >= cos^2 R (1 + x^2 + y^2), e = y cv + ca */
+                float y = ((float)jj + 0.5f) / half_m - 1.0f, e = y * c.y + c.z;
+                float qa = c.x * c.x - k2, qd = k2 * (c.x * c.x * (1.0f + y * y) + e * e - k2 * (1.0f + y * y));
+                if (qa < 0.0f) {
+                    if (qd < 0.0f)
+                        continue;
+                    float root = sqrt(qd), x_lo = (-c.x * e + root) / qa, x_hi = (-c.x * e - root) / qa;
+                    r0 = max(r0, (int)ceil((x_lo + 1.0f) * half_m - 0.5f));
+                    r1 = min(r1, (int)floor((x_hi + 1.0f) * half_m - 0.5f));
+                }
+            }
+            for (int ii = r0; ii <= r1; ii += 4) {
+                /* plain arithmetic and vector ?: here: PoCL calls clamp/fmax/vload4 out of line */
                 int at = row + ii;
-                float4 c = nrm.x * vload4(0, px + at) + nrm.y * vload4(0, py + at) + nrm.z * vload4(0, pz + at);
-                float4 phi = fmax(cap_ramp4(c, cap) - cap_ramp4(c, prev), 0.0f);
-                float4 cc = fmax(c, 0.0f);
-                float4 w = ndf_eval_cos2_4(lobe, a2, 0.5f + 0.5f * cc) * cc * vload4(0, pw + at) * phi;
-                w = select(w, (float4)(0.0f), (int4)(ii) + (int4)(0, 1, 2, 3) > (int4)(i1));
-                sr += w * vload4(0, pr + at);
-                sg += w * vload4(0, pg + at);
-                sb += w * vload4(0, pb + at);
+                float4 c = nrm.x * LOAD4(px, at) + nrm.y * LOAD4(py, at) + nrm.z * LOAD4(pz, at);
+                float4 u1 = (c - cap.y) * cap.w, u0 = (c - prev.y) * prev.w;
+                u1 = u1 < zero4 ? zero4 : (u1 > one4 ? one4 : u1);
+                u0 = u0 < zero4 ? zero4 : (u0 > one4 ? one4 : u0);
+                float4 phi = u1 * u1 * (3.0f - 2.0f * u1) - u0 * u0 * (3.0f - 2.0f * u0);
+                float4 cc = c < zero4 ? zero4 : c;
+                float4 w = (lobe == LOBE_GGX ? ggx4(a2, 0.5f + 0.5f * cc) : ndf_eval_cos2_4(lobe, a2, 0.5f + 0.5f * cc))
+                           * cc * LOAD4(pw, at) * phi;
+                int4 lane = (int4)(ii) + (int4)(0, 1, 2, 3);
+                w = (lane > (int4)(r1) || phi < zero4) ? zero4 : w;
+                sr += w * LOAD4(pr, at);
+                sg += w * LOAD4(pg, at);
+                sb += w * LOAD4(pb, at);
                 sw += w;
             }
         }
@@ -267,26 +296,26 @@ inline float4 catmull_rom(float t)
                     t * (0.5f + t * (2.0f - 1.5f * t)), t * t * (-0.5f + 0.5f * t));
 }
 
-/* Seamless bicubic (Catmull-Rom) lookup of an n-face cube in direction d: taps off the face come
- * from the neighbour face (cube_texel). A coarse scale's partial sums vary smoothly, and cubic
- * interpolation follows them far closer than bilinear at the same grid. */
-inline float4 sample_cube_cubic(__global const float4 *cube, int n, float3 d)
+/* Seamless bicubic (Catmull-Rom) lookup of an n-face cube at (face, s, t) of dir_to_face: taps off
+ * the face come from the neighbour face (cube_texel). A coarse scale's partial sums vary smoothly,
+ * and cubic interpolation follows them far closer than bilinear at the same grid. */
+inline float4 sample_cube_cubic(__global const float4 *cube, int n, int face, float s, float t)
 {
-    float s, t;
-    int face = dir_to_face(d, &s, &t);
     float x = s * (float)n - 0.5f, y = t * (float)n - 0.5f;
     float x0f = floor(x), y0f = floor(y);
     float4 wx = catmull_rom(x - x0f), wy = catmull_rom(y - y0f);
-    float wxs[4] = {wx.x, wx.y, wx.z, wx.w}, wys[4] = {wy.x, wy.y, wy.z, wy.w};
     int x0 = (int)x0f - 1, y0 = (int)y0f - 1;
-    float4 sum = (float4)(0.0f);
-    for (int b = 0; b < 4; ++b) {
-        float4 row = (float4)(0.0f);
-        for (int a = 0; a < 4; ++a)
-            row += wxs[a] * cube_texel(cube, n, face, x0 + a, y0 + b);
-        sum += wys[b] * row;
+    float4 r[4];
+    if (x0 >= 0 && y0 >= 0 && x0 + 3 < n && y0 + 3 < n) {  /* interior: plain indexing */
+        __global const float4 *p = cube + (face * n + y0) * n + x0;
+        for (int b = 0; b < 4; ++b, p += n)
+            r[b] = wx.x * p[0] + wx.y * p[1] + wx.z * p[2] + wx.w * p[3];
+    } else {
+        for (int b = 0; b < 4; ++b)
+            r[b] = wx.x * cube_texel(cube, n, face, x0, y0 + b) + wx.y * cube_texel(cube, n, face, x0 + 1, y0 + b) +
+                   wx.z * cube_texel(cube, n, face, x0 + 2, y0 + b) + wx.w * cube_texel(cube, n, face, x0 + 3, y0 + b);
     }
-    return sum;
+    return wy.x * r[0] + wy.y * r[1] + wy.z * r[2] + wy.w * r[3];
 }
 
 /* A cascade level: the scales' partial sums (prefilter_scale outputs, concatenated; parts[p] =
@@ -299,10 +328,12 @@ __kernel void prefilter_combine(__global const float4 *partials, __global const 
 {
     int i = get_global_id(0), j = get_global_id(1), face = get_global_id(2);
     float3 nrm = texel_dir(face, i, j, n);
+    float ds, dt;
+    int dface = dir_to_face(nrm, &ds, &dt);
     float4 acc = (float4)(0.0f);
     for (int p = 0; p < part_count; ++p) {
         int2 part = parts[p];
-        acc += part.y == n ? partials[part.x + (face * n + j) * n + i] : sample_cube_cubic(partials + part.x, part.y, nrm);
+        acc += part.y == n ? partials[part.x + (face * n + j) * n + i] : sample_cube_cubic(partials + part.x, part.y, dface, ds, dt);
     }
     float4 result = (acc + sun_sum(lobe, a2, nrm, sun_dir, sun_rgb, sun_count, 1.0f)) / acc.w;
     result.w = 1.0f;
