@@ -19,7 +19,9 @@ the lobe split by a smooth partition of unity into caps around n, the peak summe
 and the wide GGX tail over coarser ones, each cap culled to its bounding box on every face (cmft's
 windowing, made exact for long tails). A coarse scale's term vanishes near n, so it varies slowly
 with n: it is evaluated on a coarser output cube and read back with seamless bicubic filtering
-(the idea of a fast multipole sum: far texels are seen at low resolution from a coarse grid). Filtered importance sampling (Křivánek & Colbert 2008:
+(the idea of a fast multipole sum: far texels are seen at low resolution from a coarse grid).
+Beckmann's lobe has no long tail: its fine levels are one exact "window" sum over the cap outside
+which D is below e^-9 of its peak. Filtered importance sampling (Křivánek & Colbert 2008:
 Hammersley NDF samples, each read from the rest mip chosen by its pdf against the texel solid
 angle) is kept as method="fis": cheaper, but at affordable sample counts its noise breaks the error
 bars on high-contrast HDRIs. Irradiance is the exact cosine sum over a small rest mip plus the sun
@@ -95,6 +97,8 @@ MAX_SUN_TEXELS = 1024      # longest sun list: its exact sum costs outputs x thi
 SUN_CONTRAST = 16.0        # texels brighter than this x the median luminance go (partly) to the sun list
 EXACT_TEXELS_PER_LOBE = 8  # exact sums run on the smallest mip with this many texels across the lobe
 CASCADE_TEXELS_PER_LOBE = 4  # cascade: its finest mip has this many texels across the lobe
+BECKMANN_REACH = 3.0        # window: Beckmann's cap, tan θ_h <= this x α (D below e^-9 of its peak beyond)
+WINDOW_TEXELS_PER_LOBE = 4  # window: its mip has this many texels across the lobe
 CASCADE_MIN_MIP = 8        # cascade: coarsest mip (the whole-sphere scale)
 CASCADE_MIN_OUTPUT = 8     # cascade: smallest output face a scale is evaluated on
 FIS_SAMPLE_COST = 16       # one FIS sample (bilinear cube read) costs about this many exact-sum terms on PoCL
@@ -239,20 +243,22 @@ def bake_level(split: SunSplit, ndf: str, k: int, levels: int, samples: int, n0:
     norm = np.float32(lobe_integral(ndf, alpha))
     out = rt.empty(6 * n * n * 16)
     plan = _plan_level(k, n, alpha, samples, n0, method, ndf)
-    if plan.method == "cascade":
-        # Each scale's partial sums on its own (coarser) output cube, then one combining pass.
+    if plan.method in ("cascade", "window"):
+        # Each scale's partial sums on its own (coarser) output cube, then one combining pass; a
+        # window is one scale, a hard-edged cap on one mip.
         index = {lv.shape[1]: i for i, lv in enumerate(rest_chain.levels)}
-        offsets = np.cumsum([0] + [6 * size * size for _, _, size in plan.scales])
+        scales = plan.scales if plan.method == "cascade" else ((plan.mip_size, plan.radius, n),)
+        offsets = np.cumsum([0] + [6 * size * size for _, _, size in scales])
         partials = rt.empty(int(offsets[-1]) * 16)
         planes, stride = rest_chain.planes(device)
         prev = _NO_CAP
-        for (m, radius, size), start in zip(plan.scales, offsets):
-            cap = _cap(radius)
+        for (m, radius, size), start in zip(scales, offsets):
+            cap = _cap(radius, hard=plan.method == "window")
             rt.run("prefilter_scale", (size, size, 6), planes, np.int32(stride),
                    np.int32(rest_chain.offsets[index[m]]), np.int32(m), cap, prev, lobe, a2, np.int32(size),
                    partials, np.int32(start), local_size=_tile(size))
             prev = cap
-        parts = np.array([[start, size] for (_, _, size), start in zip(plan.scales, offsets)], np.int32)
+        parts = np.array([[start, size] for (_, _, size), start in zip(scales, offsets)], np.int32)
         rt.run("prefilter_combine", (n, n, 6), partials, rt.to_device(parts), np.int32(len(parts)),
                lobe, a2, sun_dir, sun_rgb, sun_count, np.int32(n), out)
     elif plan.method == "exact":
@@ -403,8 +409,9 @@ def check_options(options: PrefilterOptions) -> int:
 
 @dataclass
 class _Plan:
-    method: str                 # "exact", "cascade" or "fis"
-    mip_size: int = 0           # exact: the rest mip summed over
+    method: str                 # "exact", "window", "cascade" or "fis"
+    mip_size: int = 0           # exact, window: the rest mip summed over
+    radius: float = 0.0         # window: the cap summed over (radians)
     samples: int = 0            # fis: samples per texel
     scales: tuple = ()          # cascade: (mip size, cap radius or None for the whole sphere, output size)
     cost: float = 0.0           # lobe terms per output texel (FIS: samples x FIS_SAMPLE_COST)
@@ -416,6 +423,7 @@ def _plan_level(k: int, n: int, alpha: float, samples: int, source_size: int, me
 
     exact: the whole-sphere sum on the smallest mip with EXACT_TEXELS_PER_LOBE texels across the lobe's
     half-width (≈ 2·atan(0.64 α) in l, GGX's half maximum), 6m² terms per texel, no noise.
+    window (Beckmann): the same sum over the cap that holds all but e^-9 of the lobe's peak density.
     cascade: the same sum split over scales (the peak on a fine mip, the tail on coarser ones), a few
     hundred terms per scale. fis: samples · 2^(k-1) per texel (method="fis" only: with the budget's
     sample counts its noise breaks the bars on high-contrast HDRIs such as courtyard.exr).
@@ -430,6 +438,14 @@ def _plan_level(k: int, n: int, alpha: float, samples: int, source_size: int, me
 
     m = coarsest_mip(EXACT_TEXELS_PER_LOBE)
     exact = _Plan("exact", mip_size=m, cost=6.0 * m * m)
+    if ndf == "beckmann" and method != "fis":
+        # A Gaussian lobe: beyond tan θ_h = BECKMANN_REACH α its weight is below e^-9 of the peak,
+        # so the exact sum over that cap is the whole sum.
+        radius = 2 * math.atan(BECKMANN_REACH * alpha)
+        w = coarsest_mip(WINDOW_TEXELS_PER_LOBE)
+        texels = 6.0 * w * w * (1 - math.cos(radius)) / 2  # the cap's share of the mip
+        window = _Plan("window", mip_size=w, radius=radius, cost=texels * 1.3)
+        return window if radius < math.pi / 2 and window.cost < exact.cost else exact
     if method == "fis":
         per_texel = samples << min(k - 1, 16)
         fis = _Plan("fis", samples=per_texel, cost=float(per_texel * FIS_SAMPLE_COST))
@@ -466,10 +482,8 @@ class _CascadeShape:
 
 
 def _cascade_shape(ndf: str, alpha: float) -> _CascadeShape:
-    """Cascade shape per lobe, the cheapest that met the bars on the shared HDRIs at 256² (studio.exr
-    is the hardest: lights 2·10⁴ x its median)."""
-    if ndf == "beckmann":  # a Gaussian shoulder that reaches well into the coarse scales: no interpolation
-        return _CascadeShape(12, None, 0.4)
+    """Cascade shape (GGX: Beckmann's short lobe takes a window), the cheapest that met the bars on
+    the shared HDRIs at 256² (studio.exr is the hardest: lights 2·10⁴ x its median)."""
     if alpha < 0.25 ** 2:  # r < 0.25: bars twice as wide (studio.exr level 1: p99 4.9 % at 8, 8.7 % at 6)
         return _CascadeShape(8, 1, 0.8)
     return _CascadeShape(10, 0, 0.8)  # studio.exr levels 2-4: p99 2.9 % (bilinear combine: 6.4 %)
@@ -478,11 +492,14 @@ def _cascade_shape(ndf: str, alpha: float) -> _CascadeShape:
 _NO_CAP = np.array([3.0, 2.0, 0.0, 1.0], np.float32)  # "previous scale" of the first: s_(-1) = 0
 
 
-def _cap(radius: float | None) -> np.ndarray:
-    """(cos(R / 2), cos R, sin R, 1 / (cos(R / 2) - cos R)) of a cascade cap; None: the whole sphere."""
+def _cap(radius: float | None, hard: bool = False) -> np.ndarray:
+    """(cos(R / 2), cos R, sin R, 1 / (cos(R / 2) - cos R)) of a cascade cap; None: the whole sphere;
+    hard: weight 1 up to R (a window's edge, where the lobe is negligible)."""
     if radius is None:
         return np.array([-2.0, -3.0, 0.0, 1.0], np.float32)
     lo, hi = math.cos(radius), math.cos(radius / 2)
+    if hard:
+        return np.array([lo, lo, math.sin(radius), 1e30], np.float32)
     return np.array([hi, lo, math.sin(radius), 1.0 / (hi - lo)], np.float32)
 
 
@@ -557,6 +574,7 @@ def _manifest(env: Environment, options: PrefilterOptions, levels: int, paths: d
         if k:
             plan = _plan_level(k, n >> k, r * r, options.samples, n, options.method, options.ndf)
             details = {"fis": {"samples": plan.samples}, "exact": {"source_mip_size": plan.mip_size},
+                       "window": {"source_mip_size": plan.mip_size, "cap_radians": plan.radius},
                        "cascade": {"scales": [{"mip_size": m, "cap_radians": r, "output_size": size}
                                                for m, r, size in plan.scales]}}
             entry.update({"method": plan.method, **details[plan.method]})

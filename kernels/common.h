@@ -26,7 +26,7 @@ inline float3 face_dir(int face, float sc, float tc)
 /* Face and (s, t) in [0, 1] of direction d; ties go to x, then y (as envbake/cube.py). */
 inline int dir_to_face(float3 d, float *s, float *t)
 {
-    float ax = fabs(d.x), ay = fabs(d.y), az = fabs(d.z);
+    float ax = d.x < 0.0f ? -d.x : d.x, ay = d.y < 0.0f ? -d.y : d.y, az = d.z < 0.0f ? -d.z : d.z;
     int face;
     float sc, tc, ma;
     if (ax >= ay && ax >= az) {
@@ -76,11 +76,12 @@ inline float4 sample_equirect(__global const float4 *img, int w, int h, float u,
     int x0 = (int)x0f % w;
     if (x0 < 0) x0 += w;
     int x1 = x0 + 1 == w ? 0 : x0 + 1;
-    int y0 = clamp((int)y0f, 0, h - 1);
-    int y1 = clamp((int)y0f + 1, 0, h - 1);
-    float4 top = mix(img[y0 * w + x0], img[y0 * w + x1], fx);
-    float4 bottom = mix(img[y1 * w + x0], img[y1 * w + x1], fx);
-    return mix(top, bottom, fy);
+    int y0 = (int)y0f, y1 = y0 + 1;
+    y0 = y0 < 0 ? 0 : (y0 > h - 1 ? h - 1 : y0);
+    y1 = y1 < 0 ? 0 : (y1 > h - 1 ? h - 1 : y1);
+    float4 a = img[y0 * w + x0], b = img[y0 * w + x1], c = img[y1 * w + x0], e = img[y1 * w + x1];
+    float4 top = a + (b - a) * fx, bottom = c + (e - c) * fx;  /* plain lerps: PoCL calls mix out of line */
+    return top + (bottom - top) * fy;
 }
 
 /* Texel (i, j) of `face` in an n-face cube; taps off the face are taken from the neighbour
@@ -103,17 +104,20 @@ inline float4 sample_cube(__global const float4 *cube, int n, float3 d)
 {
     float s, t;
     int face = dir_to_face(d, &s, &t);
+    /* x, y >= -0.5, so truncating x + 1 floors it; plain lerps (PoCL calls floor and mix out of line) */
     float x = s * (float)n - 0.5f, y = t * (float)n - 0.5f;
-    float x0f = floor(x), y0f = floor(y);
-    float fx = x - x0f, fy = y - y0f;
-    int x0 = (int)x0f, y0 = (int)y0f;
+    int x0 = (int)(x + 1.0f) - 1, y0 = (int)(y + 1.0f) - 1;
+    float fx = x - (float)x0, fy = y - (float)y0;
+    float4 a, b, c, e;
     if (x0 >= 0 && y0 >= 0 && x0 + 1 < n && y0 + 1 < n) {  /* interior: no neighbour look-ups */
         __global const float4 *p = cube + (face * n + y0) * n + x0;
-        return mix(mix(p[0], p[1], fx), mix(p[n], p[n + 1], fx), fy);
+        a = p[0], b = p[1], c = p[n], e = p[n + 1];
+    } else {
+        a = cube_texel(cube, n, face, x0, y0), b = cube_texel(cube, n, face, x0 + 1, y0);
+        c = cube_texel(cube, n, face, x0, y0 + 1), e = cube_texel(cube, n, face, x0 + 1, y0 + 1);
     }
-    float4 a = cube_texel(cube, n, face, x0, y0), b = cube_texel(cube, n, face, x0 + 1, y0);
-    float4 c = cube_texel(cube, n, face, x0, y0 + 1), e = cube_texel(cube, n, face, x0 + 1, y0 + 1);
-    return mix(mix(a, b, fx), mix(c, e, fx), fy);
+    float4 top = a + (b - a) * fx, bottom = c + (e - c) * fx;
+    return top + (bottom - top) * fy;
 }
 
 /* Solid angle of the triangle a, b, c seen from the origin (Van Oosterom & Strackee), written
