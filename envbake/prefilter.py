@@ -178,11 +178,14 @@ class SunSplit:
         return self._chains[device]
 
     def sun_buffers(self, device: str | None = None):
-        """(directions, radiance, count) of the sun list on the device (one dummy entry when empty)."""
+        """(directions, radiance, count) of the sun list on the device, padded with zero-solid-angle
+        entries to a multiple of four (the kernels read four at a time; at least four)."""
         rt = runtime.get(device)
-        pad = np.zeros((1, 4), np.float32)
-        return (rt.to_device(self.sun_dir if len(self.sun_dir) else pad),
-                rt.to_device(self.sun_rgb if len(self.sun_rgb) else pad), np.int32(len(self.sun_dir)))
+        count = max(4, -(-len(self.sun_dir) // 4) * 4)
+        dirs, rgb = np.zeros((count, 4), np.float32), np.zeros((count, 4), np.float32)
+        dirs[:len(self.sun_dir)], rgb[:len(self.sun_rgb)] = self.sun_dir, self.sun_rgb
+        dirs[len(self.sun_dir):, 2] = 1.0  # a unit direction, weight zero
+        return rt.to_device(dirs), rt.to_device(rgb), np.int32(count)
 
 
 def split_sun(cube: np.ndarray, device: str | None = None, max_texels: int = MAX_SUN_TEXELS,

@@ -33,16 +33,49 @@ inline float3 texel_dir(int face, int i, int j, int n)
     return normalize(face_dir(face, ((float)i + 0.5f) * inv - 1.0f, ((float)j + 0.5f) * inv - 1.0f));
 }
 
-/* Exact sum over the sun list: sun_dir[k] = (unit direction, solid angle), sun_rgb[k] = excess radiance.
- * Divided by the lobe's full integral `norm`, so it adds to a normalised average. */
+#define LOAD4(p, at) ((float4)((p)[at], (p)[(at) + 1], (p)[(at) + 2], (p)[(at) + 3]))
+
+inline float4 ggx4(float a2, float4 c2)
+{
+    float4 d = c2 * (a2 - 1.0f) + 1.0f;
+    return a2 / (PI_F * d * d);
+}
+
+inline float4 cap_ramp4(float4 c, float4 cap)
+{
+    float4 x = clamp((c - cap.y) * cap.w, 0.0f, 1.0f);
+    return x * x * (3.0f - 2.0f * x);
+}
+
+/* D at four values of (n.h)^2 (see ndf_eval_cos2). */
+inline float4 ndf_eval_cos2_4(int lobe, float a2, float4 c2)
+{
+    if (lobe == LOBE_GGX) {
+        float4 d = c2 * (a2 - 1.0f) + 1.0f;
+        return a2 / (PI_F * d * d);
+    }
+    float4 t2 = (1.0f - c2) / c2;
+    return exp(-t2 / a2) / (PI_F * a2 * c2 * c2);
+}
+
+/* Exact sum over the sun list: sun_dir[k] = (unit direction, solid angle), sun_rgb[k] = excess radiance,
+ * sun_count a multiple of 4 (padding weighs zero). Divided by the lobe's full integral `norm`, so it
+ * adds to a normalised average. Four entries per step as float4 lanes, in plain arithmetic (PoCL
+ * calls dot and fmax out of line). */
 inline float4 sun_sum(int lobe, float a2, float3 n, __global const float4 *sun_dir,
                       __global const float4 *sun_rgb, int sun_count, float norm)
 {
     float4 sum = (float4)(0.0f);
-    for (int k = 0; k < sun_count; ++k) {
-        float4 d = sun_dir[k];
-        float w = lobe_weight(lobe, a2, n, d.xyz) * d.w;
-        sum += w * sun_rgb[k];
+    const float4 zero4 = (float4)(0.0f);
+    for (int k = 0; k < sun_count; k += 4) {
+        float4 d0 = sun_dir[k], d1 = sun_dir[k + 1], d2 = sun_dir[k + 2], d3 = sun_dir[k + 3];
+        float4 nl = n.x * (float4)(d0.x, d1.x, d2.x, d3.x) + n.y * (float4)(d0.y, d1.y, d2.y, d3.y) +
+                    n.z * (float4)(d0.z, d1.z, d2.z, d3.z);
+        nl = nl < zero4 ? zero4 : nl;
+        float4 w = lobe == LOBE_COSINE ? nl : (lobe == LOBE_GGX ? ggx4(a2, 0.5f + 0.5f * nl)
+                                                                : ndf_eval_cos2_4(lobe, a2, 0.5f + 0.5f * nl)) * nl;
+        w *= (float4)(d0.w, d1.w, d2.w, d3.w);
+        sum += w.x * sun_rgb[k] + w.y * sun_rgb[k + 1] + w.z * sun_rgb[k + 2] + w.w * sun_rgb[k + 3];
     }
     return sum / norm;
 }
@@ -165,31 +198,6 @@ inline float cap_ramp(float c, float4 cap)
 {
     float x = clamp((c - cap.y) * cap.w, 0.0f, 1.0f);
     return x * x * (3.0f - 2.0f * x);
-}
-
-inline float4 cap_ramp4(float4 c, float4 cap)
-{
-    float4 x = clamp((c - cap.y) * cap.w, 0.0f, 1.0f);
-    return x * x * (3.0f - 2.0f * x);
-}
-
-/* D at four values of (n.h)^2 (see ndf_eval_cos2). */
-inline float4 ndf_eval_cos2_4(int lobe, float a2, float4 c2)
-{
-    if (lobe == LOBE_GGX) {
-        float4 d = c2 * (a2 - 1.0f) + 1.0f;
-        return a2 / (PI_F * d * d);
-    }
-    float4 t2 = (1.0f - c2) / c2;
-    return exp(-t2 / a2) / (PI_F * a2 * c2 * c2);
-}
-
-#define LOAD4(p, at) ((float4)((p)[at], (p)[(at) + 1], (p)[(at) + 2], (p)[(at) + 3]))
-
-inline float4 ggx4(float a2, float4 c2)
-{
-    float4 d = c2 * (a2 - 1.0f) + 1.0f;
-    return a2 / (PI_F * d * d);
 }
 
 /* One scale of the multi-scale windowed convolution. The exact lobe sum is split over scales by a
