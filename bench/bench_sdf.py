@@ -6,6 +6,10 @@ Rows:
                    on the same voxel centres (mesh2sdf: its own N^3 cube at the same N), in-process
                    times that include building their scenes; ratios are reference / envbake.
   sdf_bunny_N256   whole process at N = 256 and its cost relative to N = 128.
+  sdf_bunny_N128_split  where the N = 128 time goes, in-process (median of 3): start-up and imports
+                   (a process that only imports envbake.cli), mesh load, BVH build, distance kernels
+                   (bake without sign less the BVH), winding sign (bake less bake without sign), and
+                   encode + write (sdf() less bake).
   sdf_accuracy_*   every voxel of an N = 32 grid (R32F) against Open3D's exact unsigned distance and
                    the exact winding number (tests/reference/sdf.py, sum of solid angles).
 """
@@ -57,6 +61,24 @@ def _mesh2sdf(vertices, faces, n):
     return mesh2sdf.compute(v, faces, n, fix=False, level=2.0 / n)
 
 
+def _split(mesh) -> dict:
+    from envbake import sdf
+    from envbake.mesh import load_mesh
+
+    opts = sdf.SdfOptions(resolution=128)
+    grid = sdf.make_grid(mesh.vertices[np.unique(mesh.faces)], opts)
+    centre = 0.5 * (np.asarray(grid.bounds_min) + np.asarray(grid.bounds_max))
+    with tempfile.TemporaryDirectory() as tmp:
+        t = {"startup_imports_s": time_process([sys.executable, "-c", "import envbake.cli"], repeat=3),
+             "load_s": median_time(lambda: load_mesh(BUNNY), repeat=3),
+             "bvh_s": median_time(lambda: sdf.build_bvh(mesh.vertices - centre, mesh.faces), repeat=3)}
+        unsigned = median_time(lambda: sdf.bake(mesh, sdf.SdfOptions(resolution=128, sign="none")), repeat=3)
+        signed = median_time(lambda: sdf.bake(mesh, opts), repeat=3)
+        whole = median_time(lambda: sdf.sdf(mesh, Path(tmp) / "b.ktx2", opts), repeat=3)
+    t.update(distance_s=unsigned - t["bvh_s"], winding_s=signed - unsigned, encode_write_s=whole - signed)
+    return t
+
+
 def run(report):
     from envbake import sdf
     from envbake.mesh import load_mesh
@@ -88,6 +110,7 @@ def run(report):
         row.update(mesh2sdf=f"unavailable ({exc})")
     report("sdf_bunny_N128", **row)
     report("sdf_bunny_N256", envbake_s=t256, cost_over_N128=t256 / t128)
+    report("sdf_bunny_N128_split", **_split(mesh))
 
     from tests.reference import sdf as ref
     for name in MESHES:
