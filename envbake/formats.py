@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 HALF_MAX = 65504.0
@@ -49,9 +51,14 @@ def encode(name: str, array: np.ndarray) -> bytes:
     if a.shape[-1] != fmt.channels:
         raise ValueError(f"{name} needs {fmt.channels} channels, got {a.shape[-1]}")
     # A NaN or Inf must never reach a file: NaN -> 0, ±Inf -> ± the format's largest finite value.
-    a = np.nan_to_num(a, nan=0.0, posinf=fmt.max_value, neginf=-fmt.max_value)
+    # Two reductions find the common case (all finite, NaN propagates into both) without a pass per rule.
+    lo, hi = (float(a.min()), float(a.max())) if a.size else (0.0, 0.0)
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        a = np.nan_to_num(a, nan=0.0, posinf=fmt.max_value, neginf=-fmt.max_value)
     if name in ("rgba16f", "rg16f", "r16f"):
-        return np.clip(a, -HALF_MAX, HALF_MAX).astype("<f2").tobytes()
+        if lo < -HALF_MAX or hi > HALF_MAX or not (math.isfinite(lo) and math.isfinite(hi)):
+            a = np.clip(a, -HALF_MAX, HALF_MAX)
+        return a.astype("<f2").tobytes()
     if name in ("rgba32f", "rg32f", "r32f"):
         return a.astype("<f4").tobytes()
     if name == "r8":

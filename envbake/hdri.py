@@ -95,8 +95,9 @@ def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0) -> En
     layout = layout or _detect_layout(path, w, h)
     if layout not in LAYOUTS:
         raise InputError(path, f"unknown layout '{layout}' (choose from {', '.join(LAYOUTS)})")
-    rgba = np.ones((h, w, 4), np.float32)
+    rgba = np.empty((h, w, 4), np.float32)
     rgba[..., :3] = img
+    rgba[..., 3] = 1.0
     env = Environment(str(path), hashlib.sha256(data).hexdigest(), w, h, layout)
     if layout == "equirect":
         env.equirect = rgba
@@ -115,6 +116,8 @@ def _detect_layout(path, w: int, h: int) -> str:
 
 def _sanitize(img: np.ndarray, path, inf_value: float) -> np.ndarray:
     """Replace NaN and negatives (with -Inf) by 0 and +Inf by `inf_value`, in place, with a warning."""
+    if img.size and img.min() >= 0.0 and img.max() < np.inf:  # the common case, in two reductions (NaN fails)
+        return img
     bad = ~(img >= 0.0)  # NaN compares false
     pinf = np.isposinf(img)
     if bad.any() or pinf.any():
