@@ -6,12 +6,14 @@
 
 Samples sit at voxel centres: voxel (i, j, k) is at grid.origin + (i + 0.5, j + 0.5, k + 0.5) * H,
 x fastest in memory. Values are in mesh units, negative inside. Each distance is the exact distance
-to the nearest triangle, found by a BVH search (built once here in numpy, searched in kernels/sdf.cl)
-that starts from the bound d(brick centre) + |voxel - brick centre|, so the cost follows the
-surface, not triangles × voxels. The sign is the generalised winding number (Jacobson 2013; inside
-where |w| > 0.5), summed with Barill et al.'s (2018) far-field expansion, so holes, open lids and
-flipped parts still get a sensible inside; `parity` counts ray crossings along x, y and z and takes
-the majority; `none` leaves the distance unsigned.
+to the nearest triangle, found by a BVH search (built once here in numpy, searched in kernels/sdf.cl
+as an 8-wide tree whose child bounds and 8-triangle leaves are float8 packets, SIMD on a CPU) that
+starts from the bound d(brick centre) + |voxel - brick centre|, so the cost follows the surface,
+not triangles × voxels. The sign is the generalised winding number (Jacobson 2013; inside where
+|w| > 0.5), summed with Barill et al.'s (2018) far-field expansion, so holes, open lids and flipped
+parts still get a sensible inside; a brick or 2^3 sub-brick the surface cannot reach takes the
+answer its corners agree on (_winding_sign). `parity` counts ray crossings along x, y and z and
+takes the majority; `none` leaves the distance unsigned.
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ NODE_FIELDS = 16     # float8 per wide node, must match kernels/sdf.cl
 PACKET_FIELDS = 32   # float8 per leaf packet (30 used), must match kernels/sdf.cl
 CYLINDER_TRIANGLES = 512  # wide children of at most this many triangles also get a cylinder bound
 R8_BAND_VOXELS = 4.0
-WINDING_MARGIN = 0.1  # corners must clear 0.5 by this much to decide a whole brick
+WINDING_MARGIN = 0.1  # corners must clear 0.5 by this much to decide a brick or sub-brick
 BYTES_PER_VOXEL = 12  # distance + winding/parity on the device, plus the float32 volume on the host
 CHUNK_ITEMS = 1 << 18  # work-items per launch: progress steps, and short enough for GPU watchdogs
 
@@ -188,11 +190,8 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
     n_bricks = int(bricks[0] * bricks[1] * bricks[2])
     items = n_bricks * BRICK ** 3
 
-    tris = rt.to_device(bvh.triangles)
     wide = rt.to_device(bvh.wide)
     packets = rt.to_device(bvh.packets)
-    leaf_start = rt.to_device(bvh.leaf_start)
-    leaf_base = np.int32(bvh.leaf_base)
     signed = options.sign != "none"
     total = n_bricks + items + (items if signed else 0)
     done = 0
@@ -224,11 +223,12 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
                                rt.to_host(brick_dist, tuple(bricks[2::-1]), np.float32), step)
         step(total - done)  # the voxels that their brick or sub-brick decided
     elif options.sign == "parity":
-        box = rt.to_device(bvh.bounds)
+        tris, box = rt.to_device(bvh.triangles), rt.to_device(bvh.bounds)
+        leaf_start = rt.to_device(bvh.leaf_start)
         bits = rt.to_device(np.zeros(voxels, np.uint8))
         for axis in range(3):
             rows = voxels // int(dims[axis])
-            rt.run("sdf_parity", (rows,), tris, box, leaf_start, leaf_base, origin, h, dims,
+            rt.run("sdf_parity", (rows,), tris, box, leaf_start, np.int32(bvh.leaf_base), origin, h, dims,
                    np.int32(axis), bits)
             step(items // 3 if axis < 2 else items - 2 * (items // 3))
         b = rt.to_host(bits, (nz, ny, nx), np.uint8)
