@@ -122,7 +122,7 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
         if len(levels) == count:
             return levels
         half = rt.empty(6 * (n // 2) ** 2 * 16)
-        rt.run("cube_downsample", (n // 2, n // 2, 6), out, np.int32(n), half, local_size=_tile(n // 2))
+        rt.run("cube_downsample", (n // 2, n // 2, 1), out, np.int32(n), half, local_size=_tile(n // 2))
         out, n = half, n // 2
 
 

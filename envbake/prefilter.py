@@ -536,7 +536,7 @@ def _rest_chain(rt, rest: np.ndarray) -> _RestChain:
     n = rest.shape[1]
     while n > 1:
         half = rt.empty(6 * (n // 2) ** 2 * 16)
-        rt.run("cube_downsample", (n // 2, n // 2, 6), buf, np.int32(n), half)
+        rt.run("cube_downsample", (n // 2, n // 2, 1), buf, np.int32(n), half)
         buf, n = half, n // 2
         levels.append(rt.to_host(buf, (6, n, n, 4)))
     flat = np.concatenate([lv.reshape(-1, 4) for lv in levels])

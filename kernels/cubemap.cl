@@ -124,20 +124,17 @@ __kernel void resample_to_cube(__global const float4 *src, int w, int h, int m, 
 }
 
 /* Next mip level: each texel is the solid-angle weighted mean of its 2 x 2 children, so the
- * level keeps the energy of the one above it. Global size (n/2, n/2, 6) with n the source size. */
+ * level keeps the energy of the one above it. The weights are the same on every face, so one
+ * work-item does all six. Global size (n/2, n/2) or (n/2, n/2, 1) with n the source size. */
 __kernel void cube_downsample(__global const float4 *src, int n, __global float4 *out)
 {
-    int i = get_global_id(0), j = get_global_id(1), face = get_global_id(2);
+    int i = get_global_id(0), j = get_global_id(1);
     int half_n = n >> 1;
-    float4 sum = (float4)(0.0f);
-    float wsum = 0.0f;
-    for (int b = 0; b < 2; ++b) {
-        for (int a = 0; a < 2; ++a) {
-            int ci = 2 * i + a, cj = 2 * j + b;
-            float wgt = texel_solid_angle(n, ci, cj);
-            sum += wgt * src[(face * n + cj) * n + ci];
-            wsum += wgt;
-        }
+    float w00 = texel_solid_angle(n, 2 * i, 2 * j), w10 = texel_solid_angle(n, 2 * i + 1, 2 * j);
+    float w01 = texel_solid_angle(n, 2 * i, 2 * j + 1), w11 = texel_solid_angle(n, 2 * i + 1, 2 * j + 1);
+    float wsum = w00 + w10 + w01 + w11;
+    for (int face = 0; face < 6; ++face) {
+        __global const float4 *p = src + (face * n + 2 * j) * n + 2 * i;
+        out[(face * half_n + j) * half_n + i] = (w00 * p[0] + w10 * p[1] + w01 * p[n] + w11 * p[n + 1]) / wsum;
     }
-    out[(face * half_n + j) * half_n + i] = sum / wsum;
 }

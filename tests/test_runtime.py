@@ -64,7 +64,7 @@ def test_program_cache_is_written_and_reused(tmp_path, monkeypatch):
     outs = []
     for rt in (first, second):
         buf = rt.empty(6 * 2 * 2 * 16)
-        rt.run("cube_downsample", (2, 2, 6), rt.to_device(src), np.int32(n), buf)
+        rt.run("cube_downsample", (2, 2, 1), rt.to_device(src), np.int32(n), buf)
         outs.append(rt.to_host(buf, (6, 2, 2, 4)))
     np.testing.assert_array_equal(outs[0], outs[1])
 
