@@ -67,6 +67,8 @@ inline float8 child_dist2(float3 p, __global const float8 *w)
     float8 dy = fmax(fmax(w[1] - py, py - w[4]), 0.0f);
     float8 dz = fmax(fmax(w[2] - pz, pz - w[5]), 0.0f);
     float8 to_box = dx * dx + dy * dy + dz * dz;
+    if (w[12].s0 < 0.0f)  /* children too large for a cylinder (they share a level; lane 0 is never empty) */
+        return to_box;
     float8 qx = px - w[6], qy = py - w[7], qz = pz - w[8];
     float8 z = qx * w[9] + qy * w[10] + qz * w[11];
     float8 radial = sqrt(fmax(qx * qx + qy * qy + qz * qz - z * z, 0.0f));
