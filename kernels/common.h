@@ -55,9 +55,27 @@ inline float3 equirect_dir(float u, float v)
     return (float3)(st * cos(phi), cos(theta), st * sin(phi));
 }
 
+/* atan2(y, x) in (-pi, pi]: Abramowitz & Stegun 4.4.49 on [0, 1] (|error| <= 2e-8) with octant
+ * reduction, in plain arithmetic (PoCL's atan2 and acos are out-of-line calls, 4x slower). */
+inline float atan2_poly(float y, float x)
+{
+    float ax = x < 0.0f ? -x : x, ay = y < 0.0f ? -y : y;
+    float big = ax > ay ? ax : ay, small = ax > ay ? ay : ax;
+    if (big == 0.0f)
+        return x < 0.0f ? (y < 0.0f ? -PI_F : PI_F) : (y < 0.0f ? -0.0f : 0.0f);
+    float t = small / big, t2 = t * t;
+    float a = t * (1.0f + t2 * (-0.3333314528f + t2 * (0.1999355085f + t2 * (-0.1420889944f + t2 * (0.1065626393f +
+              t2 * (-0.0752896400f + t2 * (0.0429096138f + t2 * (-0.0161657367f + t2 * 0.0028662257f))))))));
+    if (ay > ax) a = 0.5f * PI_F - a;
+    if (x < 0.0f) a = PI_F - a;
+    return y < 0.0f ? -a : a;
+}
+
 inline float2 dir_to_equirect(float3 d)
 {
-    return (float2)(0.5f + atan2(d.z, d.x) * (0.5f / PI_F), acos(clamp(d.y, -1.0f, 1.0f)) * (1.0f / PI_F));
+    /* v = acos(y / |d|) = atan2(sqrt(x^2 + z^2), y) */
+    return (float2)(0.5f + atan2_poly(d.z, d.x) * (0.5f / PI_F),
+                    atan2_poly(sqrt(d.x * d.x + d.z * d.z), d.y) * (1.0f / PI_F));
 }
 
 /* Rotate about +Y by the angle whose cosine and sine are c, s (right-handed: +X toward -Z). */

@@ -8,6 +8,13 @@ inline float face_jacobian(float sc, float tc)
     return rsqrt(r2 * r2 * r2);
 }
 
+/* floor(x) as an int, exactly, for |x| < 2^31 */
+inline int floor_int(float x)
+{
+    int i = (int)x;
+    return (float)i > x ? i - 1 : i;
+}
+
 #define TILE 8  /* source pixels per side under a texel's footprint in the equirect fast path */
 
 /* The k x k sub-sample grid of texel (i, j): sub-sample (a, b) sits at face coordinates
@@ -50,8 +57,9 @@ inline float4 footprint_mean(__global const float4 *src, int w, int h, int m, in
 inline int footprint_mean_tiled(__global const float4 *img, int w, int h, int face, float sc0, float tc0,
                                 float inv, int k, float cos_r, float sin_r, float4 *mean)
 {
+    /* plain arithmetic (PoCL calls length, dot, fabs and floor out of line) */
     float3 p = rotate_y(face_dir(face, sc0, tc0), cos_r, -sin_r);
-    float r = length(p);
+    float r = sqrt(p.x * p.x + p.y * p.y + p.z * p.z);
     float3 d = p / r;
     float rho2 = d.x * d.x + d.z * d.z;
     if (rho2 < 0.09f)  /* within ~17 degrees of a pole the map bends too much across a texel */
@@ -59,14 +67,16 @@ inline int footprint_mean_tiled(__global const float4 *img, int w, int h, int fa
     /* d(direction)/d(sc), d/d(tc), then the Jacobian of pixel coordinates (u w, v h). */
     float3 ds = rotate_y(face_dir(face, sc0 + 1.0f, tc0), cos_r, -sin_r) - p;
     float3 dt = rotate_y(face_dir(face, sc0, tc0 + 1.0f), cos_r, -sin_r) - p;
-    float3 dds = (ds - d * dot(d, ds)) / r, ddt = (dt - d * dot(d, dt)) / r;
+    float3 dds = (ds - d * (d.x * ds.x + d.y * ds.y + d.z * ds.z)) / r;
+    float3 ddt = (dt - d * (d.x * dt.x + d.y * dt.y + d.z * dt.z)) / r;
     float2 ju = (float2)(d.x * dds.z - d.z * dds.x, d.x * ddt.z - d.z * ddt.x) * ((float)w / (2.0f * PI_F * rho2));
     float2 jv = (float2)(-dds.y, -ddt.y) * ((float)h / (PI_F * sqrt(rho2)));
     float2 uv = dir_to_equirect(d);
     float cx = uv.x * (float)w - 0.5f, cy = uv.y * (float)h - 0.5f;
-    float ex = 0.5f * inv * (fabs(ju.x) + fabs(ju.y)), ey = 0.5f * inv * (fabs(jv.x) + fabs(jv.y));
-    int x0 = (int)floor(cx - ex), y0 = (int)floor(cy - ey);
-    int tw = (int)floor(cx + ex) + 2 - x0, th = (int)floor(cy + ey) + 2 - y0;  /* pixels the taps read */
+    float2 aju = ju < (float2)(0.0f) ? -ju : ju, ajv = jv < (float2)(0.0f) ? -jv : jv;
+    float ex = 0.5f * inv * (aju.x + aju.y), ey = 0.5f * inv * (ajv.x + ajv.y);
+    int x0 = floor_int(cx - ex), y0 = floor_int(cy - ey);
+    int tw = floor_int(cx + ex) + 2 - x0, th = floor_int(cy + ey) + 2 - y0;  /* pixels the taps read */
     if (tw > TILE || th > TILE)
         return 0;
     float4 tile[TILE * TILE];
