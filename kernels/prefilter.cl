@@ -260,8 +260,8 @@ __kernel void prefilter_scale(__global const float *planes, int stride, int base
         for (int jj = j0; jj <= j1; ++jj) {
             int row = (f * m + jj) * m;
             int r0 = i0, r1 = i1;
-            if (!whole) {
-                /* the row's chord of the cap: (x cu + e)^2 >= cos^2 R (1 + x^2 + y^2), e = y cv + ca */
+            if (!whole && cap.y > 0.0f) {
+                /* the row's chord of the cap (R < 90 degrees): (x cu + e)^2 >= cos^2 R (1 + x^2 + y^2), e = y cv + ca */
                 float y = ((float)jj + 0.5f) / half_m - 1.0f, e = y * c.y + c.z;
                 float qa = c.x * c.x - k2, qd = k2 * (c.x * c.x * (1.0f + y * y) + e * e - k2 * (1.0f + y * y));
                 if (qa < 0.0f) {
