@@ -95,6 +95,7 @@ IRRADIANCE_SIZE = 32       # face size of the irradiance cube
 IRRADIANCE_MIP = 16        # rest mip the cosine sum runs over (the cosine lobe is 180° wide)
 MAX_SUN_TEXELS = 1024      # longest sun list: its exact sum costs outputs x this many lobe evaluations
 SUN_CONTRAST = 16.0        # texels brighter than this x the median luminance go (partly) to the sun list
+SUN_RESCUE_CONTRAST = 1e4  # a rest brighter than this x the median: a longer sun list (studio.exr lit 300x: p99 9.4 % -> 0.2 %)
 EXACT_TEXELS_PER_LOBE = 8  # exact sums run on the smallest mip with this many texels across the lobe
 CASCADE_TEXELS_PER_LOBE = 4  # cascade: its finest mip has this many texels across the lobe
 BECKMANN_REACH = 3.0        # window: Beckmann's cap, tan θ_h <= this x α (D below e^-9 of its peak beyond)
@@ -192,14 +193,22 @@ def split_sun(cube: np.ndarray, device: str | None = None, max_texels: int = MAX
               contrast: float = SUN_CONTRAST) -> SunSplit:
     """Clamp the brightest texels of `cube` to a luminance threshold; their excess becomes the sun list.
 
-    The threshold is contrast x the median luminance, raised so at most `max_texels` texels exceed it.
+    The threshold is contrast x the median luminance, raised so at most `max_texels` texels exceed it;
+    where that leaves the rest above SUN_RESCUE_CONTRAST x the median (lights of 10⁴-10⁶ x a dark
+    studio's median), the list doubles up to 4 x `max_texels`.
     """
     n = cube.shape[1]
     lum = cube[..., :3] @ LUMINANCE
     flat = lum.ravel()
-    threshold = contrast * float(np.median(flat))
-    if flat.size > max_texels:
-        threshold = max(threshold, float(np.partition(flat, flat.size - max_texels - 1)[flat.size - max_texels - 1]))
+    median = float(np.median(flat))
+    threshold = contrast * median
+    limit = max_texels
+    while flat.size > limit:
+        kth = float(np.partition(flat, flat.size - limit - 1)[flat.size - limit - 1])
+        if kth <= SUN_RESCUE_CONTRAST * median or limit >= 4 * max_texels:
+            threshold = max(threshold, kth)
+            break
+        limit *= 2
     threshold = max(threshold, 1e-30)
     bright = np.flatnonzero(flat > threshold)
     rest = cube.copy()
