@@ -26,6 +26,39 @@
 #define PACKET_FIELDS 32
 #define INV_4PI 0.0795774715459476678f
 
+/* PoCL calls clamp, fmin, fmax, fabs, select, any, atan2 and vstore8 out of line: the hot paths
+ * below use these plain-arithmetic forms (vector ?: selects per lane). */
+inline float8 min8v(float8 a, float8 b) { return a < b ? a : b; }
+inline float8 max8v(float8 a, float8 b) { return a > b ? a : b; }
+inline float8 clamp01_8(float8 x) { return x < 0.0f ? (float8)(0.0f) : (x > 1.0f ? (float8)(1.0f) : x); }
+inline float8 abs8(float8 x) { return x < 0.0f ? -x : x; }
+
+/* atan2 of float8 lanes: Abramowitz & Stegun 4.4.49 on [0, 1] (|error| <= 2e-8) with octant reduction. */
+inline float8 atan2_8(float8 y, float8 x)
+{
+    float8 ax = abs8(x), ay = abs8(y);
+    int8 steep = ay > ax;
+    float8 big = steep ? ay : ax, small = steep ? ax : ay;
+    float8 t = big > 0.0f ? small / big : (float8)(0.0f), t2 = t * t;
+    float8 a = t * (1.0f + t2 * (-0.3333314528f + t2 * (0.1999355085f + t2 * (-0.1420889944f + t2 * (0.1065626393f +
+               t2 * (-0.0752896400f + t2 * (0.0429096138f + t2 * (-0.0161657367f + t2 * 0.0028662257f))))))));
+    a = steep ? 1.57079632679f - a : a;
+    a = x < 0.0f ? 3.14159265359f - a : a;
+    return y < 0.0f ? -a : a;
+}
+
+inline void store8f(float8 v, float *out)
+{
+    out[0] = v.s0; out[1] = v.s1; out[2] = v.s2; out[3] = v.s3;
+    out[4] = v.s4; out[5] = v.s5; out[6] = v.s6; out[7] = v.s7;
+}
+
+inline void store8i(int8 v, int *out)
+{
+    out[0] = v.s0; out[1] = v.s1; out[2] = v.s2; out[3] = v.s3;
+    out[4] = v.s4; out[5] = v.s5; out[6] = v.s6; out[7] = v.s7;
+}
+
 /* Squared distances from p to the 8 triangles of a leaf packet (layout: envbake/sdf.py _packets),
  * without branches so the float8 operations run as SIMD on a CPU: the plane distance where p's
  * foot lies inside the triangle, else the nearest of the three edge segments. */
@@ -37,24 +70,24 @@ inline float8 packet_dist2(float3 p, __global const float8 *k)
     float8 s_bc = px * k[21] + py * k[22] + pz * k[23];
     float8 s_ca = px * k[24] + py * k[25] + pz * k[26];
     int8 inside = (s_ab >= 0.0f) & (s_bc >= k[27]) & (s_ca >= k[28]);
-    float8 t = clamp((px * k[3] + py * k[4] + pz * k[5]) * k[12], 0.0f, 1.0f);
+    float8 t = clamp01_8((px * k[3] + py * k[4] + pz * k[5]) * k[12]);
     float8 ex = px - t * k[3], ey = py - t * k[4], ez = pz - t * k[5];
     float8 edge = ex * ex + ey * ey + ez * ez;
-    t = clamp((px * k[6] + py * k[7] + pz * k[8]) * k[13], 0.0f, 1.0f);
+    t = clamp01_8((px * k[6] + py * k[7] + pz * k[8]) * k[13]);
     ex = px - t * k[6]; ey = py - t * k[7]; ez = pz - t * k[8];
-    edge = fmin(edge, ex * ex + ey * ey + ez * ez);
+    edge = min8v(edge, ex * ex + ey * ey + ez * ez);
     float8 bx = px - k[3], by = py - k[4], bz = pz - k[5];
-    t = clamp((bx * k[9] + by * k[10] + bz * k[11]) * k[14], 0.0f, 1.0f);
+    t = clamp01_8((bx * k[9] + by * k[10] + bz * k[11]) * k[14]);
     ex = bx - t * k[9]; ey = by - t * k[10]; ez = bz - t * k[11];
-    edge = fmin(edge, ex * ex + ey * ey + ez * ez);
-    return select(edge, h * h, inside);
+    edge = min8v(edge, ex * ex + ey * ey + ez * ez);
+    return inside ? h * h : edge;
 }
 
 inline float min8(float8 v)
 {
-    float4 m = fmin(v.lo, v.hi);
-    float2 n = fmin(m.lo, m.hi);
-    return fmin(n.x, n.y);
+    float4 m = v.lo < v.hi ? v.lo : v.hi;
+    float2 n = m.lo < m.hi ? m.lo : m.hi;
+    return n.x < n.y ? n.x : n.y;
 }
 
 /* Squared lower bounds on the distance from p to anything inside each child of wide node w: the
@@ -63,17 +96,17 @@ inline float min8(float8 v)
 inline float8 child_dist2(float3 p, __global const float8 *w)
 {
     float8 px = (float8)(p.x), py = (float8)(p.y), pz = (float8)(p.z);
-    float8 dx = fmax(fmax(w[0] - px, px - w[3]), 0.0f);
-    float8 dy = fmax(fmax(w[1] - py, py - w[4]), 0.0f);
-    float8 dz = fmax(fmax(w[2] - pz, pz - w[5]), 0.0f);
+    float8 dx = max8v(max8v(w[0] - px, px - w[3]), (float8)(0.0f));
+    float8 dy = max8v(max8v(w[1] - py, py - w[4]), (float8)(0.0f));
+    float8 dz = max8v(max8v(w[2] - pz, pz - w[5]), (float8)(0.0f));
     float8 to_box = dx * dx + dy * dy + dz * dz;
     if (w[12].s0 < 0.0f)  /* children too large for a cylinder (they share a level; lane 0 is never empty) */
         return to_box;
     float8 qx = px - w[6], qy = py - w[7], qz = pz - w[8];
     float8 z = qx * w[9] + qy * w[10] + qz * w[11];
-    float8 radial = sqrt(fmax(qx * qx + qy * qy + qz * qz - z * z, 0.0f));
-    float8 hz = fmax(fabs(z) - w[13], 0.0f), hr = fmax(radial - w[12], 0.0f);
-    return select(to_box, fmax(to_box, hz * hz + hr * hr), w[12] >= 0.0f);
+    float8 radial = sqrt(max8v(qx * qx + qy * qy + qz * qz - z * z, (float8)(0.0f)));
+    float8 hz = max8v(abs8(z) - w[13], (float8)(0.0f)), hr = max8v(radial - w[12], (float8)(0.0f));
+    return w[12] >= 0.0f ? max8v(to_box, hz * hz + hr * hr) : to_box;
 }
 
 /* Squared distance from p to the nearest triangle, searching only below `best` (a squared upper
@@ -99,8 +132,8 @@ inline float nearest_dist2(float3 p, float best, int *nearest, __global const fl
         __global const float8 *w = wide + NODE_FIELDS * node;
         float lb[WIDTH];
         int child[WIDTH];
-        vstore8(child_dist2(p, w), 0, lb);
-        vstore8(as_int8(w[14]), 0, child);
+        store8f(child_dist2(p, w), lb);
+        store8i(as_int8(w[14]), child);
         int base = sp;
         for (int c = 0; c < WIDTH; ++c) {
             if (!(lb[c] < best)) continue;
@@ -174,7 +207,7 @@ inline float packet_solid_angle(float3 p, __global const float8 *k)
     float8 det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx);
     float8 div = la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (ax * cx + ay * cy + az * cz) * lb
                + (bx * cx + by * cy + bz * cz) * la;
-    float8 omega = 2.0f * atan2(det, div) * k[29];
+    float8 omega = 2.0f * atan2_8(det, div) * k[29];
     float4 q = omega.lo + omega.hi;
     float2 r = q.lo + q.hi;
     return r.x + r.y;
@@ -207,14 +240,14 @@ inline float winding_number(float3 p, float beta2, __global const float8 *wide,
             float8 mz = e[14] * rx + e[15] * ry + (e[7] - e[8] - e[12]) * rz;
             float8 rmr = rx * mx + ry * my + rz * mz;
             float8 w = (e[4] * rx + e[5] * ry + e[6] * rz + e[7] - 3.0f * rmr * inv2) * inv3;
-            w = select((float8)(0.0f), w, far);
+            w = far ? w : (float8)(0.0f);
             float4 q = w.lo + w.hi;
             float2 r = q.lo + q.hi;
             omega += r.x + r.y;
         }
         int child[WIDTH], open[WIDTH];
-        vstore8(ref, 0, child);
-        vstore8(~far & (ref != 0), 0, open);
+        store8i(ref, child);
+        store8i(~far & (ref != 0), open);
         for (int c = 0; c < WIDTH; ++c) {
             if (!open[c]) continue;
             if (child[c] < 0)
