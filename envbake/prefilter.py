@@ -483,14 +483,14 @@ def _plan_level(k: int, n: int, alpha: float, samples: int, source_size: int, me
 @dataclass(frozen=True)
 class _CascadeShape:
     radius_texels: int         # each scale's cap spans this many of its mip's texels (radius)
-    output_shift: int | None   # scales after the first are evaluated on (mip size >> this)² output
-                               # faces and interpolated; None: every scale at the level's size
+    output_shift: int          # scales after the first are evaluated on (mip size >> this)² output
+                               # faces and interpolated
     max_radius: float          # caps stop growing here (radians); the last scale covers the sphere
 
     def output_size(self, m: int, n: int) -> int:
         """Output face size a scale on mip m is evaluated at: its term vanishes within a few of m's
         texels of n (the partition), so it varies slowly; prefilter_combine interpolates it."""
-        return n if self.output_shift is None else min(n, max(CASCADE_MIN_OUTPUT, m >> self.output_shift))
+        return min(n, max(CASCADE_MIN_OUTPUT, m >> self.output_shift))
 
 
 def _cascade_shape(ndf: str, alpha: float) -> _CascadeShape:
