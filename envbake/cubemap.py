@@ -111,7 +111,7 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
     h, w = image.shape[:2] if env.equirect is not None else (0, 0)
     m = 0 if env.equirect is not None else image.shape[1]
     rt.run("resample_to_cube", (n, n, 6), rt.to_device(image), np.int32(w), np.int32(h), np.int32(m),
-           np.int32(n), np.int32(k), np.float32(c), np.float32(s), out, local_size=_tile(n))
+           np.int32(n), np.int32(k), np.float32(c), np.float32(s), out, local_size=runtime.face_tile(n))
     levels = []
     while True:
         if n <= face_size:
@@ -122,15 +122,8 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
         if len(levels) == count:
             return levels
         half = rt.empty(6 * (n // 2) ** 2 * 16)
-        rt.run("cube_downsample", (n // 2, n // 2, 1), out, np.int32(n), half, local_size=_tile(n // 2))
+        rt.run("cube_downsample", (n // 2, n // 2, 1), out, np.int32(n), half, local_size=runtime.face_tile(n // 2))
         out, n = half, n // 2
-
-
-def _tile(n: int) -> tuple[int, int, int]:
-    """Work-group shape: 8 x 8 texels of one face share source pixels (2x faster on PoCL than
-    its default row-shaped groups) and fit every OpenCL device."""
-    t = min(8, n)
-    return (t, t, 1)
 
 
 def _supersampling(env: Environment, face_size: int) -> tuple[int, int]:

@@ -40,7 +40,7 @@ from typing import Callable
 import numpy as np
 
 from . import __version__, containers, runtime
-from .cubemap import CubemapOptions, _tile, bake, inf_value_for, source_record, to_format_channels
+from .cubemap import CubemapOptions, bake, inf_value_for, source_record, to_format_channels
 from .cubemap import write as write_cubemap
 from .errors import OptionError
 from .fileio import write_json
@@ -268,7 +268,7 @@ def bake_level(split: SunSplit, ndf: str, k: int, levels: int, samples: int, n0:
             cap = _cap(radius, hard=plan.method == "window")
             rt.run("prefilter_scale", (size, size, 6), planes, np.int32(stride),
                    np.int32(rest_chain.offsets[index[m]]), np.int32(m), cap, prev, lobe, a2, np.int32(size),
-                   partials, np.int32(start), local_size=_tile(size))
+                   partials, np.int32(start), local_size=runtime.face_tile(size))
             prev = cap
         parts = np.array([[start, size] for (_, _, size), start in zip(scales, offsets)], np.int32)
         rt.run("prefilter_combine", (n, n, 6), partials, rt.to_device(parts), np.int32(len(parts)),

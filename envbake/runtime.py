@@ -229,6 +229,13 @@ class Runtime:
                                  None if local_size is None else tuple(local_size), *args)
 
 
+def face_tile(n: int) -> tuple[int, int, int]:
+    """Work-group shape for kernels over (n, n, faces) of a cube: 8 x 8 texels of one face share
+    source texels (2x faster on PoCL than its default row-shaped groups) and fit every device."""
+    t = min(8, n)
+    return (t, t, 1)
+
+
 _current: dict[str | None, Runtime] = {}
 
 
