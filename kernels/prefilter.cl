@@ -256,23 +256,9 @@ __kernel void prefilter_scale(__global const float *planes, int stride, int base
             }
         }
         /* four texels of a row per step, as float4 lanes (SIMD on CPUs); lanes past the row weigh 0 */
-        float half_m = 0.5f * (float)m, k2 = cap.y * cap.y;
         for (int jj = j0; jj <= j1; ++jj) {
             int row = (f * m + jj) * m;
-            int r0 = i0, r1 = i1;
-            if (!whole && cap.y > 0.0f) {
-                /* the row's chord of the cap (R < 90 degrees): (x cu + e)^2 >= cos^2 R (1 + x^2 + y^2), e = y cv + ca */
-                float y = ((float)jj + 0.5f) / half_m - 1.0f, e = y * c.y + c.z;
-                float qa = c.x * c.x - k2, qd = k2 * (c.x * c.x * (1.0f + y * y) + e * e - k2 * (1.0f + y * y));
-                if (qa < 0.0f) {
-                    if (qd < 0.0f)
-                        continue;
-                    float root = sqrt(qd), x_lo = (-c.x * e + root) / qa, x_hi = (-c.x * e - root) / qa;
-                    r0 = max(r0, (int)ceil((x_lo + 1.0f) * half_m - 0.5f));
-                    r1 = min(r1, (int)floor((x_hi + 1.0f) * half_m - 0.5f));
-                }
-            }
-            for (int ii = r0; ii <= r1; ii += 4) {
+            for (int ii = i0; ii <= i1; ii += 4) {
                 /* plain arithmetic and vector ?: here: PoCL calls clamp/fmax/vload4 out of line */
                 int at = row + ii;
                 float4 c = nrm.x * LOAD4(px, at) + nrm.y * LOAD4(py, at) + nrm.z * LOAD4(pz, at);
@@ -284,7 +270,7 @@ __kernel void prefilter_scale(__global const float *planes, int stride, int base
                 float4 w = (lobe == LOBE_GGX ? ggx4(a2, 0.5f + 0.5f * cc) : ndf_eval_cos2_4(lobe, a2, 0.5f + 0.5f * cc))
                            * cc * LOAD4(pw, at) * phi;
                 int4 lane = (int4)(ii) + (int4)(0, 1, 2, 3);
-                w = (lane > (int4)(r1) || phi < zero4) ? zero4 : w;
+                w = (lane > (int4)(i1) || phi < zero4) ? zero4 : w;
                 sr += w * LOAD4(pr, at);
                 sg += w * LOAD4(pg, at);
                 sb += w * LOAD4(pb, at);
