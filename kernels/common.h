@@ -55,6 +55,11 @@ inline float3 equirect_dir(float u, float v)
     return (float3)(st * cos(phi), cos(theta), st * sin(phi));
 }
 
+/* atan(t) for t in [0, 1] (t2 = t^2), scalar or vector: Abramowitz & Stegun 4.4.49, |error| <= 2e-8. */
+#define ATAN01(t, t2) ((t) * (1.0f + (t2) * (-0.3333314528f + (t2) * (0.1999355085f + (t2) * (-0.1420889944f + \
+    (t2) * (0.1065626393f + (t2) * (-0.0752896400f + (t2) * (0.0429096138f + (t2) * (-0.0161657367f + \
+    (t2) * 0.0028662257f)))))))))
+
 /* atan2(y, x) in (-pi, pi]: Abramowitz & Stegun 4.4.49 on [0, 1] (|error| <= 2e-8) with octant
  * reduction, in plain arithmetic (PoCL's atan2 and acos are out-of-line calls, 4x slower). */
 inline float atan2_poly(float y, float x)
@@ -64,8 +69,7 @@ inline float atan2_poly(float y, float x)
     if (big == 0.0f)
         return x < 0.0f ? (y < 0.0f ? -PI_F : PI_F) : (y < 0.0f ? -0.0f : 0.0f);
     float t = small / big, t2 = t * t;
-    float a = t * (1.0f + t2 * (-0.3333314528f + t2 * (0.1999355085f + t2 * (-0.1420889944f + t2 * (0.1065626393f +
-              t2 * (-0.0752896400f + t2 * (0.0429096138f + t2 * (-0.0161657367f + t2 * 0.0028662257f))))))));
+    float a = ATAN01(t, t2);
     if (ay > ax) a = 0.5f * PI_F - a;
     if (x < 0.0f) a = PI_F - a;
     return y < 0.0f ? -a : a;

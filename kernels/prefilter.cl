@@ -35,18 +35,6 @@ inline float3 texel_dir(int face, int i, int j, int n)
 
 #define LOAD4(p, at) ((float4)((p)[at], (p)[(at) + 1], (p)[(at) + 2], (p)[(at) + 3]))
 
-inline float4 ggx4(float a2, float4 c2)
-{
-    float4 d = c2 * (a2 - 1.0f) + 1.0f;
-    return a2 / (PI_F * d * d);
-}
-
-inline float4 cap_ramp4(float4 c, float4 cap)
-{
-    float4 x = clamp((c - cap.y) * cap.w, 0.0f, 1.0f);
-    return x * x * (3.0f - 2.0f * x);
-}
-
 /* D at four values of (n.h)^2 (see ndf_eval_cos2). */
 inline float4 ndf_eval_cos2_4(int lobe, float a2, float4 c2)
 {
@@ -72,8 +60,7 @@ inline float4 sun_sum(int lobe, float a2, float3 n, __global const float4 *sun_d
         float4 nl = n.x * (float4)(d0.x, d1.x, d2.x, d3.x) + n.y * (float4)(d0.y, d1.y, d2.y, d3.y) +
                     n.z * (float4)(d0.z, d1.z, d2.z, d3.z);
         nl = nl < zero4 ? zero4 : nl;
-        float4 w = lobe == LOBE_COSINE ? nl : (lobe == LOBE_GGX ? ggx4(a2, 0.5f + 0.5f * nl)
-                                                                : ndf_eval_cos2_4(lobe, a2, 0.5f + 0.5f * nl)) * nl;
+        float4 w = lobe == LOBE_COSINE ? nl : ndf_eval_cos2_4(lobe, a2, 0.5f + 0.5f * nl) * nl;
         w *= (float4)(d0.w, d1.w, d2.w, d3.w);
         sum += w.x * sun_rgb[k] + w.y * sun_rgb[k + 1] + w.z * sun_rgb[k + 2] + w.w * sun_rgb[k + 3];
     }
@@ -267,8 +254,7 @@ __kernel void prefilter_scale(__global const float *planes, int stride, int base
                 u0 = u0 < zero4 ? zero4 : (u0 > one4 ? one4 : u0);
                 float4 phi = u1 * u1 * (3.0f - 2.0f * u1) - u0 * u0 * (3.0f - 2.0f * u0);
                 float4 cc = c < zero4 ? zero4 : c;
-                float4 w = (lobe == LOBE_GGX ? ggx4(a2, 0.5f + 0.5f * cc) : ndf_eval_cos2_4(lobe, a2, 0.5f + 0.5f * cc))
-                           * cc * LOAD4(pw, at) * phi;
+                float4 w = ndf_eval_cos2_4(lobe, a2, 0.5f + 0.5f * cc) * cc * LOAD4(pw, at) * phi;
                 int4 lane = (int4)(ii) + (int4)(0, 1, 2, 3);
                 w = (lane > (int4)(i1) || phi < zero4) ? zero4 : w;
                 sr += w * LOAD4(pr, at);

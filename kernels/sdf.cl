@@ -18,6 +18,8 @@
  * neighbouring work-items query neighbouring points; results are written x-fastest over the grid.
  */
 
+#include "common.h"
+
 #define BRICK 4
 #define BRICK_VOXELS (BRICK * BRICK * BRICK)
 #define STACK 64
@@ -33,15 +35,14 @@ inline float8 max8v(float8 a, float8 b) { return a > b ? a : b; }
 inline float8 clamp01_8(float8 x) { return x < 0.0f ? (float8)(0.0f) : (x > 1.0f ? (float8)(1.0f) : x); }
 inline float8 abs8(float8 x) { return x < 0.0f ? -x : x; }
 
-/* atan2 of float8 lanes: Abramowitz & Stegun 4.4.49 on [0, 1] (|error| <= 2e-8) with octant reduction. */
+/* atan2 of float8 lanes: common.h's ATAN01 with octant reduction. */
 inline float8 atan2_8(float8 y, float8 x)
 {
     float8 ax = abs8(x), ay = abs8(y);
     int8 steep = ay > ax;
     float8 big = steep ? ay : ax, small = steep ? ax : ay;
     float8 t = big > 0.0f ? small / big : (float8)(0.0f), t2 = t * t;
-    float8 a = t * (1.0f + t2 * (-0.3333314528f + t2 * (0.1999355085f + t2 * (-0.1420889944f + t2 * (0.1065626393f +
-               t2 * (-0.0752896400f + t2 * (0.0429096138f + t2 * (-0.0161657367f + t2 * 0.0028662257f))))))));
+    float8 a = ATAN01(t, t2);
     a = steep ? 1.57079632679f - a : a;
     a = x < 0.0f ? 3.14159265359f - a : a;
     return y < 0.0f ? -a : a;
