@@ -105,23 +105,28 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
     count = int(math.log2(face_size)) + 1 if mips else 1
     total = count + int(math.log2(n // face_size))
     done = 0
-    out = rt.empty(6 * n * n * 16)
+    # Levels are host arrays the kernels write in place (no copies on a CPU device); `held` keeps
+    # every array a queued kernel may still touch alive until the last read-back.
+    level = np.empty((6, n, n, 4), np.float32)
+    out, held = rt.wrap(level, writable=True), [level]
     # m = 0 tells the kernel the source is the equirect image; else it is a cube of face size m.
-    image = env.equirect if env.equirect is not None else env.faces
+    image = np.ascontiguousarray(env.equirect if env.equirect is not None else env.faces)
     h, w = image.shape[:2] if env.equirect is not None else (0, 0)
     m = 0 if env.equirect is not None else image.shape[1]
-    rt.run("resample_to_cube", (n, n, 6), rt.to_device(image), np.int32(w), np.int32(h), np.int32(m),
+    rt.run("resample_to_cube", (n, n, 6), rt.wrap(image), np.int32(w), np.int32(h), np.int32(m),
            np.int32(n), np.int32(k), np.float32(c), np.float32(s), out, local_size=runtime.face_tile(n))
     levels = []
     while True:
         if n <= face_size:
-            levels.append(rt.to_host(out, (6, n, n, 4)))
+            levels.append(rt.to_host(out, out=level))
         done += 1
         if progress:
             progress(done, total)
         if len(levels) == count:
             return levels
-        half = rt.empty(6 * (n // 2) ** 2 * 16)
+        level = np.empty((6, n // 2, n // 2, 4), np.float32)
+        half = rt.wrap(level, writable=True)
+        held.append(level)
         rt.run("cube_downsample", (n // 2, n // 2, 1), out, np.int32(n), half, local_size=runtime.face_tile(n // 2))
         out, n = half, n // 2
 

@@ -50,6 +50,11 @@ _BY_DXGI = {f.dxgi_format: f.name for f in FORMATS.values()}
 
 def encode(texture: Texture) -> bytes:
     """The whole .dds file for `texture` (2d, cube or 3d; any envbake format), as bytes."""
+    return b"".join(_file_parts(texture))
+
+
+def _file_parts(texture: Texture) -> list:
+    """The .dds file as a list of byte chunks in file order: header, then the texel data."""
     fmt = FORMATS[texture.format]
     levels = texture.levels
     _check_chain(texture)
@@ -78,12 +83,12 @@ def encode(texture: Texture) -> bytes:
         parts = [encode_texels(texture.format, level[face]) for face in range(6) for level in levels]
     else:
         parts = [encode_texels(texture.format, level) for level in levels]
-    return header + b"".join(parts)
+    return [header] + parts
 
 
 def write(path, texture: Texture) -> Path:
     """Write `texture` to `path` as DDS (atomically: temp file + rename). Returns the path."""
-    return write_bytes(path, encode(texture))
+    return write_bytes(path, _file_parts(texture))
 
 
 def read(path) -> dict:

@@ -26,10 +26,14 @@ def atomic_path(target):
         raise
 
 
-def write_bytes(target, data: bytes) -> Path:
+def write_bytes(target, data) -> Path:
+    """Write `data` (bytes, or a list of bytes-like chunks written in order) to `target` atomically."""
     with atomic_path(target) as tmp:
         with open(tmp, "wb") as f:
-            f.write(data)
+            if isinstance(data, (list, tuple)):
+                f.writelines(data)  # big levels go out as they are, without a joined copy
+            else:
+                f.write(data)
             f.flush()
             os.fsync(f.fileno())
     return Path(target)

@@ -58,7 +58,7 @@ def encode(name: str, array: np.ndarray) -> bytes:
     if name in ("rgba16f", "rg16f", "r16f"):
         if lo < -HALF_MAX or hi > HALF_MAX or not (math.isfinite(lo) and math.isfinite(hi)):
             a = np.clip(a, -HALF_MAX, HALF_MAX)
-        return a.astype("<f2").tobytes()
+        return to_half(a).tobytes()
     if name in ("rgba32f", "rg32f", "r32f"):
         return a.astype("<f4").tobytes()
     if name == "r8":
@@ -68,6 +68,29 @@ def encode(name: str, array: np.ndarray) -> bytes:
     if name == "b10g11r11":
         return encode_b10g11r11(a).astype("<u4").tobytes()
     raise KeyError(name)
+
+
+HALF_KERNEL_MIN = 1 << 18  # values; below this numpy is as quick as a kernel launch
+
+
+def to_half(a: np.ndarray) -> np.ndarray:
+    """float32 → IEEE half '<f2', round to nearest even. Large arrays go to the OpenCL device this
+    process baked on, if any (on PoCL 7x faster than numpy's astype, which converts in scalar code);
+    the bits are the same either way."""
+    from . import runtime
+
+    rt = runtime.active()
+    flat = np.ascontiguousarray(a, dtype=np.float32).reshape(-1)
+    if rt is None or flat.size < HALF_KERNEL_MIN:
+        return a.astype("<f2")
+    quads = flat.size // 4
+    out = np.empty(flat.size, "<f2")
+    head = out[:4 * quads]
+    dst = rt.wrap(head, writable=True)
+    rt.run("float_to_half", (quads,), rt.wrap(flat[:4 * quads]), dst)
+    rt.to_host(dst, out=head)
+    out[4 * quads:] = flat[4 * quads:].astype("<f2")
+    return out.reshape(a.shape)
 
 
 def decode(name: str, data: bytes, shape) -> np.ndarray:

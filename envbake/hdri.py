@@ -75,29 +75,28 @@ def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0) -> En
         if nch < 3:
             raise InputError(path, f"has {nch} channel{'s' if nch != 1 else ''}; an environment needs RGB "
                                    "(a single-channel image is not an HDRI)")
+        basetype = str(spec.format).lower()
         pixels = inp.read_image(0, 0, 0, 3, "float")
         err = inp.geterror()
     finally:
         inp.close()
     if pixels is None or err or pixels.shape[:2] != (h, w):
         raise InputError(path, f"truncated or corrupt image ({(err or 'short read').strip().splitlines()[-1]})")
-    img = np.ascontiguousarray(pixels.reshape(h, w, 3), dtype=np.float32)
-
-    basetype = str(spec.format).lower()
-    if basetype in ("uint8", "int8", "uint16", "int16"):
-        log.warning("%s: %s image is not HDR; decoding sRGB to linear", path, basetype)
-        colorspace = spec.get_string_attribute("oiio:ColorSpace", "").lower()
-        if "linear" not in colorspace:
-            img = np.where(img <= 0.04045, img / 12.92, ((img + 0.055) / 1.055) ** 2.4).astype(np.float32)
-
-    img = _sanitize(img, path, inf_value)
-
     layout = layout or _detect_layout(path, w, h)
     if layout not in LAYOUTS:
         raise InputError(path, f"unknown layout '{layout}' (choose from {', '.join(LAYOUTS)})")
     rgba = np.empty((h, w, 4), np.float32)
-    rgba[..., :3] = img
+    rgba[..., :3] = pixels.reshape(h, w, 3)
     rgba[..., 3] = 1.0
+
+    if basetype in ("uint8", "int8", "uint16", "int16"):
+        log.warning("%s: %s image is not HDR; decoding sRGB to linear", path, basetype)
+        colorspace = spec.get_string_attribute("oiio:ColorSpace", "").lower()
+        if "linear" not in colorspace:
+            rgb = rgba[..., :3]
+            rgba[..., :3] = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+
+    _sanitize(rgba, path, inf_value)
     env = Environment(str(path), hashlib.sha256(data).hexdigest(), w, h, layout)
     if layout == "equirect":
         env.equirect = rgba
@@ -116,17 +115,25 @@ def _detect_layout(path, w: int, h: int) -> str:
 
 def _sanitize(img: np.ndarray, path, inf_value: float) -> np.ndarray:
     """Replace NaN and negatives (with -Inf) by 0 and +Inf by `inf_value`, in place, with a warning."""
-    if img.size and img.min() >= 0.0 and img.max() < np.inf:  # the common case, in two reductions (NaN fails)
+    if not img.size:
         return img
-    bad = ~(img >= 0.0)  # NaN compares false
-    pinf = np.isposinf(img)
-    if bad.any() or pinf.any():
-        nan = int(np.isnan(img).sum())
-        negative = int(bad.sum()) - nan
-        img[bad] = 0.0
-        img[pinf] = inf_value
+    lo, hi = img.min(), img.max()  # the common case in two reductions (NaN fails both tests)
+    if lo >= 0.0 and hi < np.inf:
+        return img
+    flat = img.reshape(-1)
+    nan = negative = pinf = 0
+    if not lo >= 0.0:
+        bad = np.flatnonzero(~(flat >= 0.0))  # NaN compares false
+        nan = int(np.isnan(flat[bad]).sum())
+        negative = bad.size - nan
+        flat[bad] = 0.0
+    if not hi < np.inf:
+        inf = np.flatnonzero(flat == np.inf)
+        pinf = inf.size
+        flat[inf] = inf_value
+    if nan or negative or pinf:
         log.warning("%s: replaced %d NaN and %d negative values with 0 and %d +Inf with %g",
-                    path, nan, negative, int(pinf.sum()), inf_value)
+                    path, nan, negative, pinf, inf_value)
     return img
 
 

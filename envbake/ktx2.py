@@ -45,6 +45,11 @@ ORIENTATION = {"2d": "rd", "cube": "rd", "3d": "rdi"}
 
 def encode(texture: Texture, zstd_level: int | None = None) -> bytes:
     """The KTX 2.0 file for `texture`, as bytes; `zstd_level` (1-22) turns on Zstandard supercompression."""
+    return b"".join(_file_parts(texture, zstd_level))
+
+
+def _file_parts(texture: Texture, zstd_level: int | None) -> list:
+    """The KTX 2.0 file as a list of byte chunks in file order (header, index, DFD, KVD, levels)."""
     fmt = FORMATS[texture.format]
     layout = _Layout.of(texture)
     level_data = [texels.encode(texture.format, level) for level in texture.levels]
@@ -67,24 +72,25 @@ def encode(texture: Texture, zstd_level: int | None = None) -> bytes:
     # Mip level array: smallest level first, each aligned (only required without supercompression).
     align = math.lcm(fmt.bytes_per_texel, 4) if scheme == 0 else 1
     offsets = [0] * level_count
-    body = bytearray()
+    body, position = [], end
     for i in reversed(range(level_count)):
-        pad = -(end + len(body)) % align
-        body += b"\0" * pad
-        offsets[i] = end + len(body)
-        body += level_data[i]
+        pad = -position % align
+        body.append(b"\0" * pad)
+        offsets[i] = position + pad
+        body.append(level_data[i])
+        position += pad + len(level_data[i])
 
     header = struct.pack("<12s9I4I2Q", KTX2_IDENTIFIER, fmt.vk_format, _type_size(texture.format),
                          layout.width, layout.height, layout.depth, 0, texture.faces, level_count, scheme,
                          dfd_offset, len(dfd), kvd_offset, len(kvd), 0, 0)
     index = b"".join(struct.pack("<3Q", offsets[i], len(level_data[i]), uncompressed[i])
                      for i in range(level_count))
-    return header + index + dfd + kvd + bytes(body)
+    return [header + index + dfd + kvd] + body
 
 
 def write(path, texture: Texture, zstd_level: int | None = None) -> Path:
     """Write `texture` to `path` as KTX 2.0 (atomically: temp file beside it, then rename)."""
-    return write_bytes(path, encode(texture, zstd_level))
+    return write_bytes(path, _file_parts(texture, zstd_level))
 
 
 def read(path) -> dict:

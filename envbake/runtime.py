@@ -213,13 +213,26 @@ class Runtime:
         mf = cl.mem_flags
         return cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=array)
 
+    def wrap(self, array: np.ndarray, writable: bool = False):
+        """A buffer over `array`'s own memory (USE_HOST_PTR), so a CPU device neither copies it in nor
+        out; `array` must stay alive and untouched while kernels use it. After kernels write to it,
+        `to_host(buffer, out=array)` makes the results visible (a no-op copy on CPU devices)."""
+        cl = _cl()
+        if not array.flags.c_contiguous:
+            raise ValueError("wrap needs a C-contiguous array")
+        mf = cl.mem_flags
+        return cl.Buffer(self.context, (mf.READ_WRITE if writable else mf.READ_ONLY) | mf.USE_HOST_PTR,
+                         hostbuf=array)
+
     def empty(self, nbytes: int):
         cl = _cl()
         return cl.Buffer(self.context, cl.mem_flags.READ_WRITE, size=max(int(nbytes), 4))
 
-    def to_host(self, buffer, shape, dtype=np.float32) -> np.ndarray:
+    def to_host(self, buffer, shape=None, dtype=np.float32, out: np.ndarray | None = None) -> np.ndarray:
+        """Copy `buffer` into a new array of `shape` and `dtype`, or into `out`."""
         cl = _cl()
-        out = np.empty(shape, dtype=dtype)
+        if out is None:
+            out = np.empty(shape, dtype=dtype)
         cl.enqueue_copy(self.queue, out, buffer)
         return out
 
@@ -237,6 +250,11 @@ def face_tile(n: int) -> tuple[int, int, int]:
 
 
 _current: dict[str | None, Runtime] = {}
+
+
+def active() -> Runtime | None:
+    """The runtime this process opened last (the one its bake ran on), or None if it opened none."""
+    return next(reversed(_current.values()), None)
 
 
 def get(device_spec: str | None = None) -> Runtime:

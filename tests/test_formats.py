@@ -172,6 +172,27 @@ def test_half_paths_clamp_to_the_finite_max_and_round_to_nearest():
         assert (formats.decode(name, formats.encode(name, v), v.shape) == 65504).all()
 
 
+def test_half_kernel_matches_numpy_bit_for_bit():
+    """Large arrays convert on the OpenCL device once a runtime is open: the same bits as numpy's
+    astype (round to nearest even, subnormals, signed zero, ties) for every float16 rounding case."""
+    from envbake import runtime
+
+    runtime.get()
+    rng = np.random.default_rng(9)
+    halves = np.arange(1 << 16, dtype=np.uint16).view(np.float16)
+    halves = halves[np.isfinite(halves)].astype(np.float32)
+    ties = (halves[:-1].astype(np.float64) + halves[1:]) / 2  # midpoints between neighbouring halves
+    ties = ties[np.isfinite(ties) & (np.abs(ties) <= formats.HALF_MAX)].astype(np.float32)
+    near = np.concatenate([np.nextafter(ties, np.float32(-np.inf)), np.nextafter(ties, np.float32(np.inf))])
+    rand = (rng.standard_normal(formats.HALF_KERNEL_MIN) * np.exp2(rng.uniform(-26, 16, formats.HALF_KERNEL_MIN)))
+    x = np.concatenate([[0.0, -0.0, 65504.0, -65504.0], halves, ties, near, rand.astype(np.float32)])
+    x = np.clip(x, -formats.HALF_MAX, formats.HALF_MAX).astype(np.float32)
+    x = x[:x.size - (x.size - 3) % 4]
+    assert x.size >= formats.HALF_KERNEL_MIN and x.size % 4 == 3  # the kernel path, with a remainder
+    got = formats.to_half(x)
+    np.testing.assert_array_equal(got.view(np.uint16), x.astype("<f2").view(np.uint16))
+
+
 def test_float_paths_keep_finite_values_exactly():
     rng = np.random.default_rng(5)
     for name, ch in (("rgba32f", 4), ("rg32f", 2), ("r32f", 1)):
