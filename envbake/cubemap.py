@@ -56,6 +56,9 @@ CUBEMAP_DEFAULTS = CubemapOptions()
 SUPERSAMPLE_DENSITY = 3.5
 DENSITY_FOOTPRINT = 1.3
 MAX_SUPERSAMPLE = 8  # lookups per texel side; beyond this, bake at twice the size and filter down
+# From this face size on, equirect sources take the float8 kernel (2x faster on a CPU); below it a
+# texel spans over 1.8 degrees, and the scalar kernel sends footprints too big for its tile to exact lookups.
+LANES_MIN_FACE = 64
 
 
 @dataclass
@@ -113,8 +116,12 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
     image = np.ascontiguousarray(env.equirect if env.equirect is not None else env.faces)
     h, w = image.shape[:2] if env.equirect is not None else (0, 0)
     m = 0 if env.equirect is not None else image.shape[1]
-    rt.run("resample_to_cube", (n, n, 6), rt.wrap(image), np.int32(w), np.int32(h), np.int32(m),
-           np.int32(n), np.int32(k), np.float32(c), np.float32(s), out, local_size=runtime.face_tile(n))
+    if m == 0 and n >= LANES_MIN_FACE:  # eight texels of a row per work-item, in float8 lanes
+        rt.run("resample_equirect8", (n // 8, n, 6), rt.wrap(image), np.int32(w), np.int32(h), np.int32(n),
+               np.int32(k), np.float32(c), np.float32(s), out, local_size=(min(8, n // 8), 8, 1))
+    else:
+        rt.run("resample_to_cube", (n, n, 6), rt.wrap(image), np.int32(w), np.int32(h), np.int32(m),
+               np.int32(n), np.int32(k), np.float32(c), np.float32(s), out, local_size=runtime.face_tile(n))
     levels = []
     while True:
         if n <= face_size:

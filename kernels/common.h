@@ -75,6 +75,21 @@ inline float atan2_poly(float y, float x)
     return y < 0.0f ? -a : a;
 }
 
+inline float8 abs8(float8 x) { return x < 0.0f ? -x : x; }
+
+/* atan2 of float8 lanes: ATAN01 with octant reduction, in plain arithmetic (vector ?: per lane). */
+inline float8 atan2_8(float8 y, float8 x)
+{
+    float8 ax = abs8(x), ay = abs8(y);
+    int8 steep = ay > ax;
+    float8 big = steep ? ay : ax, small = steep ? ax : ay;
+    float8 t = big > 0.0f ? small / big : (float8)(0.0f), t2 = t * t;
+    float8 a = ATAN01(t, t2);
+    a = steep ? 0.5f * PI_F - a : a;
+    a = x < 0.0f ? PI_F - a : a;
+    return y < 0.0f ? -a : a;
+}
+
 inline float2 dir_to_equirect(float3 d)
 {
     /* v = acos(y / |d|) = atan2(sqrt(x^2 + z^2), y) */

@@ -130,7 +130,85 @@ __kernel void resample_to_cube(__global const float4 *src, int w, int h, int m, 
     float4 mean;
     if (m != 0 || !footprint_mean_tiled(src, w, h, face, sc0, tc0, inv, k, cos_r, sin_r, &mean))
         mean = footprint_mean(src, w, h, m, face, sc0, tc0, inv, k, cos_r, sin_r);
+    mean.w = 1.0f;  /* sources are opaque: alpha stays exactly 1 */
     out[(face * n + j) * n + i] = mean;
+}
+
+/* One tap's bilinear lookup for lane L of resample_equirect8 (pixel indices i00..i11, weights fx, fy). */
+#define LANE_TAP(L) { \
+    float4 p00 = img[i00.s##L], p01 = img[i01.s##L], p10 = img[i10.s##L], p11 = img[i11.s##L]; \
+    float4 top = p00 + (p01 - p00) * fx.s##L, bottom = p10 + (p11 - p10) * fx.s##L; \
+    acc##L += wgt.s##L * (top + (bottom - top) * fy.s##L); }
+
+#define LANE_STORE(L) out[row + L] = (float4)(acc##L.xyz / wsum.s##L, 1.0f)
+
+/* resample_to_cube's equirect fast path for eight neighbouring texels of a face row at once: the
+ * set-up and every tap's position are float8 arithmetic (SIMD on a CPU), only the four pixel reads
+ * of a tap go lane by lane. Same sums as footprint_mean_tiled. A work-item with a lane near a pole
+ * takes footprint_mean for all eight. Global size (n / 8, n, 6), n a multiple of 8. */
+__kernel void resample_equirect8(__global const float4 *img, int w, int h, int n, int k,
+                                 float cos_r, float sin_r, __global float4 *out)
+{
+    int i0 = 8 * get_global_id(0), j = get_global_id(1), face = get_global_id(2);
+    float inv = 2.0f / (float)n;
+    float8 sc0 = ((float8)(0.0f, 1.0f, 2.0f, 3.0f, 4.0f, 5.0f, 6.0f, 7.0f) + ((float)i0 + 0.5f)) * inv - 1.0f;
+    float tc0 = ((float)j + 0.5f) * inv - 1.0f;
+    int row = (face * n + j) * n + i0;
+    /* face_dir is linear in (sc, tc): p = f0 + sc es + tc et, and es, et are d(p)/d(sc), d(p)/d(tc) */
+    float3 f0 = rotate_y(face_dir(face, 0.0f, 0.0f), cos_r, -sin_r);
+    float3 es = rotate_y(face_dir(face, 1.0f, 0.0f), cos_r, -sin_r) - f0;
+    float3 et = rotate_y(face_dir(face, 0.0f, 1.0f), cos_r, -sin_r) - f0;
+    float8 px = f0.x + es.x * sc0 + et.x * tc0, py = f0.y + es.y * sc0 + et.y * tc0;
+    float8 pz = f0.z + es.z * sc0 + et.z * tc0;
+    float8 rinv = rsqrt(px * px + py * py + pz * pz);
+    float8 dx = px * rinv, dy = py * rinv, dz = pz * rinv;
+    float8 rho2 = dx * dx + dz * dz;
+    int8 polar = rho2 < 0.09f;  /* as footprint_mean_tiled: the map bends too much near the poles */
+    int4 p4 = polar.lo | polar.hi;
+    int2 p2 = p4.lo | p4.hi;
+    if (p2.x | p2.y) {
+        for (int l = 0; l < 8; ++l) {
+            float sc = ((float)(i0 + l) + 0.5f) * inv - 1.0f;
+            float4 mean = footprint_mean(img, w, h, 0, face, sc, tc0, inv, k, cos_r, sin_r);
+            mean.w = 1.0f;
+            out[row + l] = mean;
+        }
+        return;
+    }
+    /* the Jacobian of pixel coordinates (u w, v h) with respect to (sc, tc), as in footprint_mean_tiled */
+    float8 dse = (es.x * dx + es.y * dy + es.z * dz), dte = (et.x * dx + et.y * dy + et.z * dz);
+    float8 dsx = (es.x - dx * dse) * rinv, dsy = (es.y - dy * dse) * rinv, dsz = (es.z - dz * dse) * rinv;
+    float8 dtx = (et.x - dx * dte) * rinv, dty = (et.y - dy * dte) * rinv, dtz = (et.z - dz * dte) * rinv;
+    float8 rho = sqrt(rho2);
+    float8 su = (float)w / (2.0f * PI_F) / rho2, sv = -(float)h / PI_F / rho;
+    float8 jux = (dx * dsz - dz * dsx) * su, juy = (dx * dtz - dz * dtx) * su;
+    float8 jvx = dsy * sv, jvy = dty * sv;
+    float8 cx = (0.5f + atan2_8(dz, dx) * (0.5f / PI_F)) * (float)w - 0.5f;
+    float8 cy = atan2_8(rho, dy) * ((float)h / PI_F) - 0.5f;
+    float8 r2c = 1.0f + sc0 * sc0 + tc0 * tc0, gs = -3.0f * sc0 / r2c, gt = -3.0f * tc0 / r2c;
+    float4 acc0 = 0.0f, acc1 = 0.0f, acc2 = 0.0f, acc3 = 0.0f, acc4 = 0.0f, acc5 = 0.0f, acc6 = 0.0f, acc7 = 0.0f;
+    float8 wsum = 0.0f;
+    float step = inv / (float)k, first = 0.5f * step - 0.5f * inv;
+    for (int b = 0; b < k; ++b) {
+        float ot = first + (float)b * step;
+        for (int a = 0; a < k; ++a) {
+            float os = first + (float)a * step;
+            float8 wgt = 1.0f + gs * os + gt * ot;
+            float8 x = cx + jux * os + juy * ot, y = cy + jvx * os + jvy * ot;
+            int8 xi = convert_int8(x + 16.0f) - 16, yi = convert_int8(y + 16.0f) - 16;  /* floor, x > -16 */
+            float8 fx = x - convert_float8(xi), fy = y - convert_float8(yi);
+            xi = xi < 0 ? xi + w : (xi >= w ? xi - w : xi);  /* wrap in u */
+            int8 x1 = xi + 1 >= w ? xi + 1 - w : xi + 1;
+            int8 y1 = yi + 1;
+            yi = yi < 0 ? 0 : (yi > h - 1 ? h - 1 : yi);
+            y1 = y1 < 0 ? 0 : (y1 > h - 1 ? h - 1 : y1);
+            int8 i00 = yi * w + xi, i01 = yi * w + x1, i10 = y1 * w + xi, i11 = y1 * w + x1;
+            LANE_TAP(0) LANE_TAP(1) LANE_TAP(2) LANE_TAP(3) LANE_TAP(4) LANE_TAP(5) LANE_TAP(6) LANE_TAP(7)
+            wsum += wgt;
+        }
+    }
+    LANE_STORE(0); LANE_STORE(1); LANE_STORE(2); LANE_STORE(3);
+    LANE_STORE(4); LANE_STORE(5); LANE_STORE(6); LANE_STORE(7);
 }
 
 /* Next mip level: each texel is the solid-angle weighted mean of its 2 x 2 children, so the

@@ -29,25 +29,10 @@
 #define INV_4PI 0.0795774715459476678f
 
 /* PoCL calls clamp, fmin, fmax, fabs, select, any, atan2 and vstore8 out of line: the hot paths
- * below use these plain-arithmetic forms (vector ?: selects per lane). */
+ * below use these plain-arithmetic forms (vector ?: selects per lane; abs8, atan2_8 in common.h). */
 inline float8 min8v(float8 a, float8 b) { return a < b ? a : b; }
 inline float8 max8v(float8 a, float8 b) { return a > b ? a : b; }
 inline float8 clamp01_8(float8 x) { return x < 0.0f ? (float8)(0.0f) : (x > 1.0f ? (float8)(1.0f) : x); }
-inline float8 abs8(float8 x) { return x < 0.0f ? -x : x; }
-
-/* atan2 of float8 lanes: common.h's ATAN01 with octant reduction. */
-inline float8 atan2_8(float8 y, float8 x)
-{
-    float8 ax = abs8(x), ay = abs8(y);
-    int8 steep = ay > ax;
-    float8 big = steep ? ay : ax, small = steep ? ax : ay;
-    float8 t = big > 0.0f ? small / big : (float8)(0.0f), t2 = t * t;
-    float8 a = ATAN01(t, t2);
-    a = steep ? 1.57079632679f - a : a;
-    a = x < 0.0f ? 3.14159265359f - a : a;
-    return y < 0.0f ? -a : a;
-}
-
 inline void store8f(float8 v, float *out)
 {
     out[0] = v.s0; out[1] = v.s1; out[2] = v.s2; out[3] = v.s3;

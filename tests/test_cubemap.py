@@ -193,3 +193,39 @@ def test_deterministic_output(tmp_path):
         cubemap.cubemap(src, a, CubemapOptions(face_size=16))
         cubemap.cubemap(src, b, CubemapOptions(face_size=16))
         assert a.read_bytes() == b.read_bytes(), ext
+
+
+@pytest.mark.parametrize("rotate", [0.0, 37.0])
+def test_float8_kernel_matches_the_scalar_kernel(rotate):
+    """From LANES_MIN_FACE on, equirect sources take resample_equirect8 (eight texels a work-item).
+    On the side faces it must give resample_to_cube's texels (the same sums; atan and rsqrt differ
+    in the last bits), every lane and the u = 0/1 seam included. Near the poles the scalar kernel
+    sends footprints too big for its tile to exact lookups where float8 keeps the affine map; both
+    must agree with the float64 footprint reference there."""
+    from envbake import runtime
+
+    rng = np.random.default_rng(4)
+    img = np.ones((256, 512, 4), np.float32)
+    img[..., :3] = (1.0 + cube.equirect_direction(*np.meshgrid((np.arange(512) + 0.5) / 512,
+                                                               (np.arange(256) + 0.5) / 256))) ** 2
+    img[..., :3] *= rng.uniform(0.5, 2.0, (256, 512, 1)).astype(np.float32)  # texture down to the pixel
+    img[100:103, 0:2, :3] = 500.0                                                  # a sun on the seam
+    env = hdri.Environment("synthetic", "", 512, 256, "equirect", equirect=img)
+    n = cubemap.LANES_MIN_FACE
+    k, size = cubemap._supersampling(env, n)
+    assert size == n
+    fast = cubemap.bake(env, n, mips=False, rotate=rotate)[0]
+    rt = runtime.get()
+    c, s = np.cos(np.radians(rotate)), np.sin(np.radians(rotate))
+    out = rt.empty(6 * n * n * 16)
+    rt.run("resample_to_cube", (n, n, 6), rt.to_device(img), np.int32(512), np.int32(256), np.int32(0),
+           np.int32(n), np.int32(k), np.float32(c), np.float32(s), out, local_size=runtime.face_tile(n))
+    scalar = rt.to_host(out, (6, n, n, 4))
+    sides = [0, 1, 4, 5]
+    np.testing.assert_allclose(fast[sides], scalar[sides], rtol=5e-5, atol=0)
+    f, j, i = np.nonzero(np.abs(fast - scalar).max(-1) > 5e-5 * scalar.max(-1))
+    assert set(f) <= {2, 3}
+    expect = ref.luminance(ref.footprint_average(img[..., :3], n, f, i, j, k=32, rotate=rotate))
+    for got in (fast, scalar):
+        err = np.abs(ref.luminance(got[f, j, i, :3]) - expect) / expect
+        assert np.median(err) <= 0.005 and err.max() <= 0.02, (np.median(err), err.max())
