@@ -11,6 +11,9 @@ $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	# An editable install byte-compiles nothing: do it now, so runs under PYTHONDONTWRITEBYTECODE
+	# do not compile every module on every start (50 ms of a no-op build).
+	$(PY) -m compileall -q envbake
 	# ktx-parse (npm) reads our KTX2 files in the tests; skipped where Node.js is missing.
 	if command -v npm >/dev/null 2>&1; then \
 	  npm install --silent --no-audit --no-fund --prefix $(VENV)/node ktx-parse@2.0.0 || echo "npm install of ktx-parse failed; its tests will skip"; \

@@ -56,6 +56,7 @@ from pathlib import Path
 from typing import Callable
 
 from . import __version__
+from . import options as stage_options
 from .errors import EnvbakeError, InputError, OptionError
 from .fileio import write_json
 
@@ -82,12 +83,13 @@ class BuildOptions:
 
 BUILD_DEFAULTS = BuildOptions()
 
-# kind -> (module, function, options class, takes one input file per job)
+# kind -> (stage module, its bake function, options class and check in envbake.options, takes one
+# input file per job). Only workers import the stage modules: reading the manifest needs no numpy.
 KINDS = {
-    "cubemap": ("envbake.cubemap", "cubemap", "CubemapOptions", True),
-    "prefilter": ("envbake.prefilter", "prefilter", "PrefilterOptions", True),
-    "lut": ("envbake.lut", "lut", "LutOptions", False),
-    "sdf": ("envbake.sdf", "sdf", "SdfOptions", True),
+    "cubemap": ("envbake.cubemap", "cubemap", "CubemapOptions", "check_cubemap", True),
+    "prefilter": ("envbake.prefilter", "prefilter", "PrefilterOptions", "check_prefilter", True),
+    "lut": ("envbake.lut", "lut", "LutOptions", "check_lut", False),
+    "sdf": ("envbake.sdf", "sdf", "SdfOptions", "check_sdf", True),
 }
 RESERVED_KEYS = ("kind", "inputs", "output")
 STATE_FILE = ".envbake-build.json"
@@ -268,18 +270,12 @@ def _bake_jobs(root: Path, table: dict, where, line: int, device: str | None) ->
         known = ", ".join(KINDS)
         raise ManifestError(f"{where('kind')}: unknown kind {kind!r} (kinds: {known})" if kind is not None
                             else f"{where()}: the bake has no kind (kinds: {known})")
-    module_name, _, class_name, takes_input = KINDS[kind]
+    _, _, class_name, check_name, takes_input = KINDS[kind]
+    options = _make_options(getattr(stage_options, class_name), kind, table, where, device)
     try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError:
-        raise ManifestError(f"{where('kind')}: kind '{kind}' is not available in this envbake") from None
-    options = _make_options(getattr(module, class_name), kind, table, where, device)
-    check = getattr(module, "check_options", None)
-    if check is not None:
-        try:
-            check(options)
-        except OptionError as exc:
-            raise ManifestError(f"{where()}: {kind}: {exc}") from None
+        getattr(stage_options, check_name)(options)
+    except OptionError as exc:
+        raise ManifestError(f"{where()}: {kind}: {exc}") from None
     output = table.get("output")
     if not isinstance(output, str) or not output:
         raise ManifestError(f"{where('output')}: the bake needs an output path (a string)")
@@ -420,8 +416,7 @@ def _device_identity(spec: str | None) -> dict:
     # Results are byte-identical per device, so the device is part of the key.
     from . import runtime
 
-    info, _ = runtime.choose_device(spec)
-    return {"platform": info.platform, "name": info.name, "type": info.type, "version": info.version}
+    return runtime.device_identity(spec)
 
 
 def _input_hash(path: Path, rel: str) -> str:
@@ -739,7 +734,7 @@ def _worker_main(conn, root: str, threads: int) -> None:
         if task is None:
             return
         kind, inputs, output, options = task
-        module_name, function, _, _ = KINDS[kind]
+        module_name, function, _, _, _ = KINDS[kind]
         warnings.messages = []
         try:
             bake = getattr(importlib.import_module(module_name), function)

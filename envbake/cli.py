@@ -15,7 +15,7 @@ import click
 
 from . import __version__
 from .errors import EnvbakeError, OptionError
-from .formats import COLOR_FORMATS
+from .options import COLOR_FORMATS
 
 log = logging.getLogger("envbake")
 

@@ -10,9 +10,9 @@ from pathlib import Path
 from . import __version__
 from .errors import InputError, OptionError
 from .fileio import write_json
+from .options import CONTAINERS
 from .texture import Texture
 
-CONTAINERS = ("ktx2", "dds", "exr")
 _EXTENSIONS = {".ktx2": "ktx2", ".dds": "dds", ".exr": "exr", ".ktx": "ktx1"}
 
 CONVENTIONS = {

@@ -18,35 +18,13 @@ from typing import Callable
 import numpy as np
 
 from . import containers, runtime
-from .errors import OptionError
-from .formats import COLOR_FORMATS, FORMATS
+from .formats import FORMATS
 from .hdri import Environment, read_hdri
+from .options import CUBEMAP_DEFAULTS, CubemapOptions, check_cubemap as check_options
 from .texture import Texture
 
 Progress = Callable[[int, int], None]  # (done, total) in work units
 
-
-@dataclass(frozen=True)
-class CubemapOptions:
-    face_size: int | None = None
-    """Face size N of level 0; default: source width / 4 rounded to a power of two."""
-    format: str = "rgba16f"
-    """Texel format: rgba16f, rgba32f, rgb9e5 or b10g11r11."""
-    mips: bool = True
-    """Write the full mip chain down to 1 × 1 (False: level 0 only)."""
-    rotate: float = 0.0
-    """Turn the environment about +Y by this many degrees (right-handed: +X toward -Z)."""
-    layout: str | None = None
-    """Source layout (equirect, hcross, vcross, hstrip, vstrip); default: from the aspect ratio."""
-    container: str | None = None
-    """ktx2, dds or exr; default: from the output's extension."""
-    zstd: int | None = None
-    """KTX2 Zstandard supercompression level (None: uncompressed)."""
-    device: str | None = None
-    """OpenCL device (see envbake.runtime)."""
-
-
-CUBEMAP_DEFAULTS = CubemapOptions()
 
 # Lookups per source pixel across a texel's footprint, for footprints of up to DENSITY_FOOTPRINT
 # source pixels: measured 99th percentile 0.9 % on forest.exr at 256² from 1024 × 512 (2.0: 2.7 %,
@@ -172,9 +150,3 @@ def inf_value_for(fmt: str) -> float:
     return min(FORMATS[fmt].max_value, 1e30)
 
 
-def check_options(options: CubemapOptions) -> None:
-    if options.format not in COLOR_FORMATS:
-        raise OptionError(f"--format must be one of {', '.join(COLOR_FORMATS)}, not '{options.format}'")
-    n = options.face_size
-    if n is not None and (n < 1 or n & (n - 1)):
-        raise OptionError(f"--size must be a power of two, not {n}")

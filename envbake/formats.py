@@ -41,7 +41,6 @@ FORMATS = {f.name: f for f in [
     Format("r8", 1, 1, 9, 61, "VK_FORMAT_R8_UNORM", 1.0, signed=False),
 ]}
 
-COLOR_FORMATS = ("rgba16f", "rgba32f", "rgb9e5", "b10g11r11")
 
 
 def encode(name: str, array: np.ndarray) -> bytes:

@@ -25,42 +25,10 @@ from typing import Callable
 import numpy as np
 
 from . import containers, runtime
-from .errors import OptionError
+from .options import GEOMETRIES, LUT_DEFAULTS, NDFS, LutOptions, check_lut as check_options
 from .texture import Texture
 
 Progress = Callable[[int, int], None]  # (done, total) in row bands
-
-NDFS = ("ggx", "beckmann")
-GEOMETRIES = ("correlated", "schlick")
-LUT_FORMATS = ("rg16f", "rg32f")
-
-
-@dataclass(frozen=True)
-class LutOptions:
-    size: int = 512
-    """Table size N (N x N texels)."""
-    ndf: str = "ggx"
-    """Normal distribution: ggx (Trowbridge-Reitz) or beckmann."""
-    geometry: str = "correlated"
-    """Masking-shadowing: correlated (height-correlated Smith G2 of the NDF) or schlick (UE4's
-    Schlick-GGX, k = alpha/2)."""
-    samples: int = 8
-    """Gauss–Legendre nodes per theta_h panel; the azimuth, an even function, gets samples/2
-    evaluations (at least 2) of a rule twice that size."""
-    format: str = "rg16f"
-    """Texel format: rg16f (R16G16_SFLOAT) or rg32f."""
-    multiscatter: bool = False
-    """Write Filament's DFG pair (R = Int Fc V, G = Int V) for multiple-scattering compensation."""
-    container: str | None = None
-    """ktx2, dds or exr; default: from the output's extension."""
-    zstd: int | None = None
-    """KTX2 Zstandard supercompression level (None: uncompressed)."""
-    device: str | None = None
-    """OpenCL device (see envbake.runtime)."""
-
-
-LUT_DEFAULTS = LutOptions()
-
 
 @dataclass
 class LutResult:
@@ -148,14 +116,3 @@ def panel_width(samples: int) -> float:
     return samples / 2.0
 
 
-def check_options(options: LutOptions) -> None:
-    if not 1 <= options.size <= 8192:
-        raise OptionError(f"--size must be between 1 and 8192, not {options.size}")
-    if options.ndf not in NDFS:
-        raise OptionError(f"--ndf must be one of {', '.join(NDFS)}, not '{options.ndf}'")
-    if options.geometry not in GEOMETRIES:
-        raise OptionError(f"--geometry must be one of {', '.join(GEOMETRIES)}, not '{options.geometry}'")
-    if not 2 <= options.samples <= 64:
-        raise OptionError(f"--samples must be between 2 and 64, not {options.samples}")
-    if options.format not in LUT_FORMATS:
-        raise OptionError(f"--format must be one of {', '.join(LUT_FORMATS)}, not '{options.format}'")

@@ -42,54 +42,16 @@ import numpy as np
 from . import __version__, containers, runtime
 from .cubemap import CubemapOptions, bake, inf_value_for, source_record, to_format_channels
 from .cubemap import write as write_cubemap
-from .errors import OptionError
 from .fileio import write_json
-from .formats import COLOR_FORMATS
 from .hdri import Environment, read_hdri
+from .options import PREFILTER_DEFAULTS, PrefilterOptions, check_prefilter as check_options
 from .texture import Texture
 
 log = logging.getLogger("envbake")
 Progress = Callable[[int, int], None]  # (done, total) in work units
 
-NDFS = ("ggx", "beckmann")
-METHODS = ("auto", "fis")
 _LOBES = {"ggx": 0, "beckmann": 1, "cosine": 2}
 
-
-@dataclass(frozen=True)
-class PrefilterOptions:
-    ndf: str = "ggx"
-    """Normal distribution function of the specular lobe: ggx or beckmann."""
-    face_size: int = 256
-    """Face size N of the specular cube's level 0 (a power of two >= 8)."""
-    levels: int | None = None
-    """Number of specular levels L (roughness k / (L - 1)); default floor(log2 N), smallest face 2 x 2."""
-    method: str = "auto"
-    """auto: per level the cheaper of an exact whole-sphere sum and a multi-scale (cascade) sum, both
-    noise-free; fis: filtered importance sampling where it is cheaper (faster, but noisy on
-    high-contrast HDRIs: courtyard.exr misses the error bars at 64-512 samples)."""
-    samples: int = 64
-    """FIS (method fis): NDF samples per texel on the first filtered level, doubling per level (it
-    has a quarter of the texels, and levels with r >= 0.25 have twice tighter error bars)."""
-    format: str = "rgba16f"
-    """Texel format: rgba16f, rgba32f, rgb9e5 or b10g11r11."""
-    container: str = "ktx2"
-    """Container of the cube files: ktx2, dds or exr."""
-    zstd: int | None = None
-    """KTX2 Zstandard supercompression level (None: uncompressed)."""
-    rotate: float = 0.0
-    """Turn the environment about +Y by this many degrees (right-handed: +X toward -Z)."""
-    irradiance: bool = True
-    """Write the diffuse irradiance cube (E/π, 32 x 32 faces)."""
-    skybox: bool = False
-    """Also write the unfiltered cube map with its mip chain (skybox.<ext>)."""
-    layout: str | None = None
-    """Source layout (equirect, hcross, vcross, hstrip, vstrip); default: from the aspect ratio."""
-    device: str | None = None
-    """OpenCL device (see envbake.runtime)."""
-
-
-PREFILTER_DEFAULTS = PrefilterOptions()
 
 IRRADIANCE_SIZE = 32       # face size of the irradiance cube
 IRRADIANCE_MIP = 16        # rest mip the cosine sum runs over (the cosine lobe is 180° wide)
@@ -391,28 +353,6 @@ def texel_table(n: int, device: str | None = None) -> np.ndarray:
 
 
 _TABLES: dict = {}
-
-
-def check_options(options: PrefilterOptions) -> int:
-    """Validate `options`; returns the level count L."""
-    if options.method not in METHODS:
-        raise OptionError(f"--method must be one of {', '.join(METHODS)}, not '{options.method}'")
-    if options.ndf not in NDFS:
-        raise OptionError(f"--ndf must be one of {', '.join(NDFS)}, not '{options.ndf}'")
-    if options.format not in COLOR_FORMATS:
-        raise OptionError(f"--format must be one of {', '.join(COLOR_FORMATS)}, not '{options.format}'")
-    if options.container not in containers.CONTAINERS:
-        raise OptionError(f"--container must be one of {', '.join(containers.CONTAINERS)}, not '{options.container}'")
-    n = options.face_size
-    if n < 8 or n & (n - 1):
-        raise OptionError(f"--size must be a power of two >= 8, not {n}")
-    most = int(math.log2(n))
-    levels = options.levels if options.levels is not None else most
-    if not 2 <= levels <= most:
-        raise OptionError(f"--levels must be between 2 and {most} for --size {n} (smallest face 2 x 2), not {levels}")
-    if options.samples < 1:
-        raise OptionError(f"--samples must be at least 1, not {options.samples}")
-    return levels
 
 
 # ---------------------------------------------------------------------------------------------

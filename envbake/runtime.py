@@ -13,16 +13,20 @@ Default: the first GPU, else the first CPU device (PoCL's, from the pocl-binary-
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import importlib.util
+import json
 import os
 import re
+import socket
+import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from .errors import EnvbakeError
+from .fileio import write_json
 
 BUILD_OPTIONS = "-cl-std=CL1.2"
 _INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"\s*$', re.MULTILINE)
@@ -108,6 +112,65 @@ def choose_device(spec: str | None = None):
         names = "; ".join(f"{i.platform_index}:{i.device_index} {i.name} ({i.type})" for i, _ in devices)
         raise EnvbakeError(f"no OpenCL device matches '{spec}' (available: {names})")
     return matches[0]
+
+
+# What decides which devices OpenCL offers and which one a spec picks, besides the hardware.
+_DEVICE_ENV = ("ENVBAKE_DEVICE", "OCL_", "OPENCL_", "POCL_", "PYOPENCL_", "CUDA_", "NVIDIA_", "ROCR_",
+               "HIP_", "GPU_", "ZE_", "LD_LIBRARY_PATH")
+_MEMO_ENTRIES = 32
+
+
+def device_identity(spec: str | None = None) -> dict:
+    """What names the device `spec` picks in a cache key: platform, name, type, OpenCL and driver
+    versions. Remembered per user (beside the program cache) under a fingerprint of what decides the
+    choice: the spec, OpenCL-related environment variables, host and boot, the ICD files with their
+    drivers, and the installed bindings; so a build that bakes nothing need not load pyopencl."""
+    fingerprint = _device_fingerprint(spec)
+    memo = cache_dir().parent / "devices.json"
+    known: dict = {}
+    if fingerprint is not None:
+        with contextlib.suppress(OSError, ValueError):
+            known = json.loads(memo.read_text())
+        if not isinstance(known, dict):
+            known = {}
+        if isinstance(known.get(fingerprint), dict):
+            return known[fingerprint]
+    info, device = choose_device(spec)
+    identity = {"platform": info.platform, "name": info.name, "type": info.type, "version": info.version,
+                "driver": device.driver_version.strip()}
+    if fingerprint is not None:
+        known = {k: v for k, v in list(known.items())[-(_MEMO_ENTRIES - 1):]}
+        known[fingerprint] = identity
+        with contextlib.suppress(OSError):
+            write_json(memo, known)
+    return identity
+
+
+def _device_fingerprint(spec: str | None) -> str | None:
+    """sha256 over what decides the device choice, or None where there is no boot id to tie it to
+    (a device memo must not outlive a reboot, when GPUs come and go)."""
+    try:
+        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+    except OSError:
+        return None
+    parts = [spec or os.environ.get("ENVBAKE_DEVICE") or "", socket.gethostname(), boot, sys.prefix]
+    parts += sorted(f"{k}={v}" for k, v in os.environ.items() if k.startswith(_DEVICE_ENV))
+    files: list[Path] = []
+    vendors = Path(os.environ.get("OCL_ICD_VENDORS") or "/etc/OpenCL/vendors")
+    if vendors.is_dir():
+        for icd in sorted(vendors.glob("*.icd")):
+            files.append(icd)
+            with contextlib.suppress(OSError):
+                files.append(Path(icd.read_text().strip()))
+    for package in ("pyopencl", "pocl_binary_distribution"):
+        found = importlib.util.find_spec(package)
+        for folder in (found.submodule_search_locations or []) if found else []:
+            files += sorted(Path(folder).iterdir())
+    for path in files:
+        with contextlib.suppress(OSError):
+            st = path.stat()
+            parts.append(f"{path}:{st.st_mtime_ns}:{st.st_size}")
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()
 
 
 def kernel_dir() -> Path:
@@ -207,13 +270,15 @@ class Runtime:
         return prg
 
     # -- buffers ---------------------------------------------------------------------------
-    def to_device(self, array: np.ndarray):
+    def to_device(self, array):
+        import numpy as np
+
         cl = _cl()
         array = np.ascontiguousarray(array)
         mf = cl.mem_flags
         return cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=array)
 
-    def wrap(self, array: np.ndarray, writable: bool = False):
+    def wrap(self, array, writable: bool = False):
         """A buffer over `array`'s own memory (USE_HOST_PTR), so a CPU device neither copies it in nor
         out; `array` must stay alive and untouched while kernels use it. After kernels write to it,
         `to_host(buffer, out=array)` makes the results visible (a no-op copy on CPU devices)."""
@@ -228,8 +293,10 @@ class Runtime:
         cl = _cl()
         return cl.Buffer(self.context, cl.mem_flags.READ_WRITE, size=max(int(nbytes), 4))
 
-    def to_host(self, buffer, shape=None, dtype=np.float32, out: np.ndarray | None = None) -> np.ndarray:
-        """Copy `buffer` into a new array of `shape` and `dtype`, or into `out`."""
+    def to_host(self, buffer, shape=None, dtype="float32", out=None):
+        """Copy `buffer` into a new numpy array of `shape` and `dtype`, or into `out`."""
+        import numpy as np
+
         cl = _cl()
         if out is None:
             out = np.empty(shape, dtype=dtype)

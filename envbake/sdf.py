@@ -31,39 +31,11 @@ from .errors import OptionError
 from .fileio import write_bytes, write_json
 from .formats import encode
 from .mesh import Mesh, load_mesh
+from .options import SDF_DEFAULTS, SdfOptions, check_sdf as check_options
 from .texture import Texture
 
 log = logging.getLogger("envbake")
 Progress = Callable[[int, int], None]  # (done, total) in work units
-
-FORMATS = ("r16f", "r32f", "r8")
-SIGN_METHODS = ("winding", "parity", "none")
-CONTAINERS = ("ktx2", "dds", "raw")
-
-
-@dataclass(frozen=True)
-class SdfOptions:
-    resolution: int = 64
-    """N: voxels along the longest axis of the padded bounds (ignored when voxel_size is set)."""
-    voxel_size: float | None = None
-    """H: voxel edge in mesh units; overrides resolution."""
-    padding: int = 2
-    """P: empty voxels added on every side of the mesh's bounds."""
-    format: str = "r16f"
-    """r16f, r32f, or r8 (a ±4-voxel band remapped to 0..1; scale and bias in the sidecar)."""
-    sign: str = "winding"
-    """winding (generalised winding number, robust to holes), parity (ray crossings) or none."""
-    container: str | None = None
-    """ktx2, dds or raw (little-endian array); default: from the output's extension (else ktx2)."""
-    max_voxels: int = 512 ** 3
-    """Refuse grids with more voxels than this (an OptionError naming the memory needed)."""
-    beta: float = 2.0
-    """Winding-number accuracy: a BVH node is summed by its expansion beyond beta × its radius."""
-    device: str | None = None
-    """OpenCL device (see envbake.runtime)."""
-
-
-SDF_DEFAULTS = SdfOptions()
 
 BRICK = 4            # must match kernels/sdf.cl
 LEAF_SIZE = 4        # triangles per binary BVH leaf, at most (leaves hold LEAF_SIZE/2 .. LEAF_SIZE)
@@ -146,24 +118,6 @@ def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progres
         texture = Texture("3d", [encoded[..., None]], options.format)
         containers.write(path, texture, container=container, manifest=manifest)
     return SdfResult(path, volume, grid, manifest)
-
-
-def check_options(options: SdfOptions) -> None:
-    if options.format not in FORMATS:
-        raise OptionError(f"--format must be one of {', '.join(FORMATS)}, not '{options.format}'")
-    if options.sign not in SIGN_METHODS:
-        raise OptionError(f"--sign must be one of {', '.join(SIGN_METHODS)}, not '{options.sign}'")
-    if options.container is not None and options.container not in CONTAINERS:
-        raise OptionError(f"--container must be one of {', '.join(CONTAINERS)}, not '{options.container}'")
-    if options.padding < 0:
-        raise OptionError(f"--padding must be 0 or more, not {options.padding}")
-    if options.voxel_size is not None:
-        if not (options.voxel_size > 0 and math.isfinite(options.voxel_size)):
-            raise OptionError(f"--voxel-size must be a positive number, not {options.voxel_size}")
-    elif options.resolution <= 2 * options.padding:
-        raise OptionError(f"--resolution ({options.resolution}) must exceed twice the padding ({options.padding})")
-    if not options.beta > 1.0:
-        raise OptionError(f"beta must be above 1, not {options.beta}")
 
 
 def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = None):

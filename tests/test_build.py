@@ -430,6 +430,25 @@ def test_default_jobs_suit_the_device(tmp_path):
 # The Python API
 
 
+def test_a_build_that_bakes_nothing_loads_neither_numpy_nor_opencl(tmp_path):
+    """Most pipeline runs bake nothing: reading the manifest, hashing and copying must not pay for
+    numpy and pyopencl (0.2 s, most of such a run)."""
+    manifest = _project(tmp_path / "p", CUBEMAP_BAKE)
+    cache = tmp_path / "cache"
+    _build_json("--cache", cache, cwd=manifest.parent, check=0)  # bakes; fills the cache and device memo
+    shutil.rmtree(manifest.parent / "out")
+    code = ("import json, sys\nfrom envbake import cli\nsys.argv = ['envbake', 'build', '--json', '--cache', "
+            f"{str(cache)!r}]\ntry:\n    cli.main()\nexcept SystemExit as e:\n    code = e.code\n"
+            "print(json.dumps([code, 'numpy' in sys.modules, 'pyopencl' in sys.modules]), file=sys.stderr)")
+    from envbake import runtime
+
+    memo = runtime._device_fingerprint(None) is not None  # without a boot id the driver is asked each time
+    for expect in ("cached", "skipped"):
+        child = subprocess.run([sys.executable, "-c", code], cwd=manifest.parent, capture_output=True, text=True)
+        assert json.loads(child.stderr.strip().splitlines()[-1]) == [0, False, not memo], child.stderr
+        assert {job["status"] for job in json.loads(child.stdout)["jobs"]} == {expect}
+
+
 def test_python_api_exposes_the_stages_and_their_options(tmp_path):
     assert set(envbake.__all__) >= {"cubemap", "prefilter", "lut", "sdf", "build", "CubemapOptions",
                                     "PrefilterOptions", "LutOptions", "SdfOptions", "BuildOptions"}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import zipfile
@@ -67,6 +68,30 @@ def test_program_cache_is_written_and_reused(tmp_path, monkeypatch):
         rt.run("cube_downsample", (2, 2, 1), rt.to_device(src), np.int32(n), buf)
         outs.append(rt.to_host(buf, (6, 2, 2, 4)))
     np.testing.assert_array_equal(outs[0], outs[1])
+
+
+def test_device_identity_is_remembered_under_a_fingerprint(tmp_path, monkeypatch):
+    """Cache keys name the device; a no-op build reads it from a memo instead of loading pyopencl.
+    The memo is keyed by what decides the choice: a changed OpenCL environment asks the driver again."""
+    if runtime._device_fingerprint(None) is None:
+        pytest.skip("no boot id here: the identity is asked of the driver every time")
+    monkeypatch.setenv("ENVBAKE_CACHE_DIR", str(tmp_path))
+    memo = tmp_path / "devices.json"
+    info, device = runtime.choose_device(None)
+    truth = {"platform": info.platform, "name": info.name, "type": info.type, "version": info.version,
+             "driver": device.driver_version.strip()}
+    assert runtime.device_identity(None) == truth
+    (fingerprint, kept), = json.loads(memo.read_text()).items()
+    assert kept == truth
+    memo.write_text(json.dumps({fingerprint: dict(truth, name="remembered")}))
+    assert runtime.device_identity(None)["name"] == "remembered"   # read back, not asked again
+    monkeypatch.setenv("POCL_DEVICES", "cpu")                          # what OpenCL offers may change
+    assert runtime._device_fingerprint(None) != fingerprint
+    assert runtime.device_identity(None) == truth and len(json.loads(memo.read_text())) == 2
+    monkeypatch.delenv("POCL_DEVICES")
+    assert runtime._device_fingerprint("gpu") != fingerprint           # another spec, another entry
+    memo.write_text("{not json")
+    assert runtime.device_identity(None) == truth and fingerprint in json.loads(memo.read_text())
 
 
 def test_includes_are_expanded():

@@ -1,0 +1,199 @@
+"""options: every stage's options dataclass and its checks, importable without numpy or OpenCL.
+
+`envbake build` reads a manifest of bakes on every run, and most runs bake nothing (every output is
+up to date or in the cache), so parsing and checking options must not pay for numpy and pyopencl
+(0.2 s of a 0.25 s no-op build). The stage modules re-export these names: `envbake.cubemap.CubemapOptions`
+is `envbake.options.CubemapOptions`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .errors import OptionError
+
+COLOR_FORMATS = ("rgba16f", "rgba32f", "rgb9e5", "b10g11r11")  # cube texel formats (envbake.formats)
+CONTAINERS = ("ktx2", "dds", "exr")    # texture containers (envbake.containers)
+NDFS = ("ggx", "beckmann")             # normal distributions of prefilter and lut
+METHODS = ("auto", "fis")              # prefilter methods
+GEOMETRIES = ("correlated", "schlick")  # lut masking-shadowing terms
+LUT_FORMATS = ("rg16f", "rg32f")
+SDF_FORMATS = ("r16f", "r32f", "r8")
+SIGN_METHODS = ("winding", "parity", "none")
+SDF_CONTAINERS = ("ktx2", "dds", "raw")
+
+
+def _one_of(flag: str, value, choices) -> None:
+    if value not in choices:
+        raise OptionError(f"--{flag} must be one of {', '.join(choices)}, not '{value}'")
+
+
+# -- cubemap --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class CubemapOptions:
+    face_size: int | None = None
+    """Face size N of level 0; default: source width / 4 rounded to a power of two."""
+    format: str = "rgba16f"
+    """Texel format: rgba16f, rgba32f, rgb9e5 or b10g11r11."""
+    mips: bool = True
+    """Write the full mip chain down to 1 × 1 (False: level 0 only)."""
+    rotate: float = 0.0
+    """Turn the environment about +Y by this many degrees (right-handed: +X toward -Z)."""
+    layout: str | None = None
+    """Source layout (equirect, hcross, vcross, hstrip, vstrip); default: from the aspect ratio."""
+    container: str | None = None
+    """ktx2, dds or exr; default: from the output's extension."""
+    zstd: int | None = None
+    """KTX2 Zstandard supercompression level (None: uncompressed)."""
+    device: str | None = None
+    """OpenCL device (see envbake.runtime)."""
+
+
+CUBEMAP_DEFAULTS = CubemapOptions()
+
+
+def check_cubemap(options: CubemapOptions) -> None:
+    _one_of("format", options.format, COLOR_FORMATS)
+    n = options.face_size
+    if n is not None and (n < 1 or n & (n - 1)):
+        raise OptionError(f"--size must be a power of two, not {n}")
+
+
+# -- prefilter ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PrefilterOptions:
+    ndf: str = "ggx"
+    """Normal distribution function of the specular lobe: ggx or beckmann."""
+    face_size: int = 256
+    """Face size N of the specular cube's level 0 (a power of two >= 8)."""
+    levels: int | None = None
+    """Number of specular levels L (roughness k / (L - 1)); default floor(log2 N), smallest face 2 x 2."""
+    method: str = "auto"
+    """auto: per level the cheaper of an exact whole-sphere sum and a multi-scale (cascade) sum, both
+    noise-free; fis: filtered importance sampling where it is cheaper (faster, but noisy on
+    high-contrast HDRIs: courtyard.exr misses the error bars at 64-512 samples)."""
+    samples: int = 64
+    """FIS (method fis): NDF samples per texel on the first filtered level, doubling per level (it
+    has a quarter of the texels, and levels with r >= 0.25 have twice tighter error bars)."""
+    format: str = "rgba16f"
+    """Texel format: rgba16f, rgba32f, rgb9e5 or b10g11r11."""
+    container: str = "ktx2"
+    """Container of the cube files: ktx2, dds or exr."""
+    zstd: int | None = None
+    """KTX2 Zstandard supercompression level (None: uncompressed)."""
+    rotate: float = 0.0
+    """Turn the environment about +Y by this many degrees (right-handed: +X toward -Z)."""
+    irradiance: bool = True
+    """Write the diffuse irradiance cube (E/π, 32 x 32 faces)."""
+    skybox: bool = False
+    """Also write the unfiltered cube map with its mip chain (skybox.<ext>)."""
+    layout: str | None = None
+    """Source layout (equirect, hcross, vcross, hstrip, vstrip); default: from the aspect ratio."""
+    device: str | None = None
+    """OpenCL device (see envbake.runtime)."""
+
+
+PREFILTER_DEFAULTS = PrefilterOptions()
+
+
+def check_prefilter(options: PrefilterOptions) -> int:
+    """Validate `options`; returns the level count L."""
+    _one_of("method", options.method, METHODS)
+    _one_of("ndf", options.ndf, NDFS)
+    _one_of("format", options.format, COLOR_FORMATS)
+    _one_of("container", options.container, CONTAINERS)
+    n = options.face_size
+    if n < 8 or n & (n - 1):
+        raise OptionError(f"--size must be a power of two >= 8, not {n}")
+    most = int(math.log2(n))
+    levels = options.levels if options.levels is not None else most
+    if not 2 <= levels <= most:
+        raise OptionError(f"--levels must be between 2 and {most} for --size {n} (smallest face 2 x 2), not {levels}")
+    if options.samples < 1:
+        raise OptionError(f"--samples must be at least 1, not {options.samples}")
+    return levels
+
+
+# -- lut ------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class LutOptions:
+    size: int = 512
+    """Table size N (N x N texels)."""
+    ndf: str = "ggx"
+    """Normal distribution: ggx (Trowbridge-Reitz) or beckmann."""
+    geometry: str = "correlated"
+    """Masking-shadowing: correlated (height-correlated Smith G2 of the NDF) or schlick (UE4's
+    Schlick-GGX, k = alpha/2)."""
+    samples: int = 8
+    """Gauss–Legendre nodes per theta_h panel; the azimuth, an even function, gets samples/2
+    evaluations (at least 2) of a rule twice that size."""
+    format: str = "rg16f"
+    """Texel format: rg16f (R16G16_SFLOAT) or rg32f."""
+    multiscatter: bool = False
+    """Write Filament's DFG pair (R = Int Fc V, G = Int V) for multiple-scattering compensation."""
+    container: str | None = None
+    """ktx2, dds or exr; default: from the output's extension."""
+    zstd: int | None = None
+    """KTX2 Zstandard supercompression level (None: uncompressed)."""
+    device: str | None = None
+    """OpenCL device (see envbake.runtime)."""
+
+
+LUT_DEFAULTS = LutOptions()
+
+
+def check_lut(options: LutOptions) -> None:
+    if not 1 <= options.size <= 8192:
+        raise OptionError(f"--size must be between 1 and 8192, not {options.size}")
+    _one_of("ndf", options.ndf, NDFS)
+    _one_of("geometry", options.geometry, GEOMETRIES)
+    if not 2 <= options.samples <= 64:
+        raise OptionError(f"--samples must be between 2 and 64, not {options.samples}")
+    _one_of("format", options.format, LUT_FORMATS)
+
+
+# -- sdf ------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SdfOptions:
+    resolution: int = 64
+    """N: voxels along the longest axis of the padded bounds (ignored when voxel_size is set)."""
+    voxel_size: float | None = None
+    """H: voxel edge in mesh units; overrides resolution."""
+    padding: int = 2
+    """P: empty voxels added on every side of the mesh's bounds."""
+    format: str = "r16f"
+    """r16f, r32f, or r8 (a ±4-voxel band remapped to 0..1; scale and bias in the sidecar)."""
+    sign: str = "winding"
+    """winding (generalised winding number, robust to holes), parity (ray crossings) or none."""
+    container: str | None = None
+    """ktx2, dds or raw (little-endian array); default: from the output's extension (else ktx2)."""
+    max_voxels: int = 512 ** 3
+    """Refuse grids with more voxels than this (an OptionError naming the memory needed)."""
+    beta: float = 2.0
+    """Winding-number accuracy: a BVH node is summed by its expansion beyond beta × its radius."""
+    device: str | None = None
+    """OpenCL device (see envbake.runtime)."""
+
+
+SDF_DEFAULTS = SdfOptions()
+
+
+def check_sdf(options: SdfOptions) -> None:
+    _one_of("format", options.format, SDF_FORMATS)
+    _one_of("sign", options.sign, SIGN_METHODS)
+    if options.container is not None:
+        _one_of("container", options.container, SDF_CONTAINERS)
+    if options.padding < 0:
+        raise OptionError(f"--padding must be 0 or more, not {options.padding}")
+    if options.voxel_size is not None:
+        if not (options.voxel_size > 0 and math.isfinite(options.voxel_size)):
+            raise OptionError(f"--voxel-size must be a positive number, not {options.voxel_size}")
+    elif options.resolution <= 2 * options.padding:
+        raise OptionError(f"--resolution ({options.resolution}) must exceed twice the padding ({options.padding})")
+    if not options.beta > 1.0:
+        raise OptionError(f"beta must be above 1, not {options.beta}")
