@@ -40,7 +40,6 @@ import hashlib
 import importlib
 import json
 import logging
-import multiprocessing
 import os
 import shutil
 import signal
@@ -51,7 +50,6 @@ import tomllib
 import typing
 from collections import deque
 from dataclasses import dataclass, field
-from multiprocessing.connection import wait as wait_ready
 from pathlib import Path
 from typing import Callable
 
@@ -118,6 +116,8 @@ class Job:
     key: str | None = None
     warnings: list[str] = field(default_factory=list)
     """What the stage logged as warnings (e.g. NaN texels replaced, a mesh that is not watertight)."""
+    digests: dict[str, str] = field(default_factory=dict)
+    """sha256 of outputs already checked while placing them (copied from the cache), by output path."""
 
     def record(self) -> dict:
         return {"kind": self.kind, "inputs": self.inputs, "outputs": self.outputs, "status": self.status,
@@ -164,7 +164,7 @@ def build(manifest, options: BuildOptions = BUILD_DEFAULTS, progress: Progress |
         nonlocal done
         done += 1
         if job.status in ("baked", "cached"):
-            state.set(job.output, job.key, {p: _sha256(root / p) for p in job.outputs})
+            state.set(job.output, job.key, {p: job.digests.get(p) or _sha256(root / p) for p in job.outputs})
             if not options.dry_run:
                 state.save()
         if progress:
@@ -521,12 +521,16 @@ def _move_into_place(root: Path, stage: Path, job: Job, previous: dict) -> None:
         target = parent / rel
         target.parent.mkdir(parents=True, exist_ok=True)
         os.replace(stage / rel, target)
-        outputs.append(target.relative_to(root).as_posix() if target.is_relative_to(root) else str(target))
+        outputs.append(_output_name(root, target))
     shutil.rmtree(stage, ignore_errors=True)
     for old in set(previous) - set(outputs):
         with contextlib.suppress(OSError):
             (root / old).unlink()
     job.outputs = outputs
+
+
+def _output_name(root: Path, target: Path) -> str:
+    return target.relative_to(root).as_posix() if target.is_relative_to(root) else str(target)
 
 
 def _cache_entry(cache: Path, key: str) -> Path:
@@ -558,6 +562,8 @@ def _copy_from_cache(root: Path, cache: Path, job: Job, previous: dict) -> None:
             if _sha256(stage / rel) != digest:
                 raise ValueError(f"{rel} does not match its sha256")
         _move_into_place(root, stage, job, previous)
+        parent = (root / job.output).parent
+        job.digests = {_output_name(root, parent / rel): digest for rel, digest in files.items()}
         job.status, job.seconds = "cached", time.perf_counter() - t0
     except (OSError, ValueError, KeyError, TypeError):
         pass
@@ -604,6 +610,9 @@ def _store_in_cache(root: Path, cache: Path, job: Job) -> None:
 def _run_workers(root: Path, jobs: list[Job], options: BuildOptions, cache: Path | None, state: _State,
                  finished) -> None:
     """Bake `jobs` in worker processes; stop starting jobs after a failure unless keep_going."""
+    import multiprocessing  # here, not at the top: a build that bakes nothing stays light
+    from multiprocessing.connection import wait as wait_ready
+
     count = max(1, min(options.jobs or _default_jobs(jobs), len(jobs)))
     threads = max(1, (os.cpu_count() or 1) // count)
     ctx = multiprocessing.get_context("spawn")
