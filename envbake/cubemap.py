@@ -148,5 +148,3 @@ def inf_value_for(fmt: str) -> float:
     """What a +Inf source texel becomes: the format's largest finite value, capped for float32
     so that filter sums stay finite."""
     return min(FORMATS[fmt].max_value, 1e30)
-
-

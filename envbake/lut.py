@@ -114,5 +114,3 @@ def quadrature_rules(samples: int) -> tuple[np.ndarray, np.ndarray]:
 def panel_width(samples: int) -> float:
     """Widest theta_h panel in ln tan(theta_h): half a unit per node keeps the NDF's bump resolved."""
     return samples / 2.0
-
-

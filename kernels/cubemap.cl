@@ -16,6 +16,9 @@ inline int floor_int(float x)
 }
 
 #define TILE 8  /* source pixels per side under a texel's footprint in the equirect fast path */
+/* x^2 + z^2 of a unit direction below which (within ~17 degrees of a pole) the equirect map bends
+ * too much across a texel for the fast paths' affine footprint */
+#define POLAR_RHO2 0.09f
 
 /* The k x k sub-sample grid of texel (i, j): sub-sample (a, b) sits at face coordinates
  * (sc0 + offset(a), tc0 + offset(b)) around the texel centre (sc0, tc0). */
@@ -62,7 +65,7 @@ inline int footprint_mean_tiled(__global const float4 *img, int w, int h, int fa
     float r = sqrt(p.x * p.x + p.y * p.y + p.z * p.z);
     float3 d = p / r;
     float rho2 = d.x * d.x + d.z * d.z;
-    if (rho2 < 0.09f)  /* within ~17 degrees of a pole the map bends too much across a texel */
+    if (rho2 < POLAR_RHO2)
         return 0;
     /* d(direction)/d(sc), d/d(tc), then the Jacobian of pixel coordinates (u w, v h). */
     float3 ds = rotate_y(face_dir(face, sc0 + 1.0f, tc0), cos_r, -sin_r) - p;
@@ -163,7 +166,7 @@ __kernel void resample_equirect8(__global const float4 *img, int w, int h, int n
     float8 rinv = rsqrt(px * px + py * py + pz * pz);
     float8 dx = px * rinv, dy = py * rinv, dz = pz * rinv;
     float8 rho2 = dx * dx + dz * dz;
-    int8 polar = rho2 < 0.09f;  /* as footprint_mean_tiled: the map bends too much near the poles */
+    int8 polar = rho2 < POLAR_RHO2;
     int4 p4 = polar.lo | polar.hi;
     int2 p2 = p4.lo | p4.hi;
     if (p2.x | p2.y) {
