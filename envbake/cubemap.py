@@ -51,6 +51,7 @@ def cubemap(source, output, options: CubemapOptions = CUBEMAP_DEFAULTS,
             progress: Progress | None = None) -> CubemapResult:
     """Read `source`, bake its cube map and write it to `output` (plus `output`.json)."""
     check_options(options)
+    runtime.open_early(options.device, ("cubemap.cl", "formats.cl"))
     env = source if isinstance(source, Environment) else read_hdri(
         source, options.layout, inf_value=inf_value_for(options.format))
     n = options.face_size or env.face_size_hint

@@ -22,6 +22,7 @@ import re
 import socket
 import sys
 import tempfile
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -324,9 +325,35 @@ def active() -> Runtime | None:
     return next(reversed(_current.values()), None)
 
 
+_opening: dict[str | None, threading.Thread] = {}
+
+
+def open_early(device_spec: str | None = None, programs: tuple[str, ...] = ()) -> None:
+    """Start opening the runtime for `device_spec` (context, queue and the kernel files `programs`)
+    on a thread, so that it overlaps reading the input (0.1 s of a cube-map bake); get() waits for
+    it. If opening fails, get() fails the same way when it tries again."""
+    key = device_spec or os.environ.get("ENVBAKE_DEVICE") or None
+    if key in _current or key in _opening:
+        return
+
+    def work():
+        with contextlib.suppress(Exception):  # get() opens it again and raises the error itself
+            rt = Runtime(key)
+            for filename in programs:
+                rt.program(filename)
+            _current[key] = rt
+
+    # not a daemon: an early exit (a bad input) waits for the driver instead of killing it mid-call
+    _opening[key] = threading.Thread(target=work, name="envbake-open-device")
+    _opening[key].start()
+
+
 def get(device_spec: str | None = None) -> Runtime:
     """The process-wide runtime for `device_spec` (created on first use)."""
     key = device_spec or os.environ.get("ENVBAKE_DEVICE") or None
+    opening = _opening.pop(key, None)
+    if opening is not None:
+        opening.join()
     if key not in _current:
         _current[key] = Runtime(key)
     return _current[key]

@@ -76,6 +76,7 @@ def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progres
     """Load `mesh_path`, bake its signed distance volume and write it to `output` plus `output`.json."""
     check_options(options)
     container = _container(output, options.container)
+    runtime.open_early(options.device, ("sdf.cl", "formats.cl"))
     mesh = mesh_path if isinstance(mesh_path, Mesh) else load_mesh(mesh_path)
     report = mesh.report
     log.info(f"sdf: {report['triangles']} triangles, watertight: {_yes(report['watertight'])}, "

@@ -94,6 +94,19 @@ def test_device_identity_is_remembered_under_a_fingerprint(tmp_path, monkeypatch
     assert runtime.device_identity(None) == truth and fingerprint in json.loads(memo.read_text())
 
 
+def test_open_early_hands_its_runtime_to_get_and_its_errors_too(monkeypatch):
+    """open_early opens the device on a thread while the input is read; get() waits for it. A spec
+    that matches nothing fails in get() with the usual message, not on the thread."""
+    monkeypatch.setattr(runtime, "_current", {})
+    runtime.open_early("cpu", ("cubemap.cl",))
+    rt = runtime.get("cpu")
+    assert rt.info.type == "cpu" and "cubemap.cl" in rt._programs and runtime.get("cpu") is rt
+    runtime.open_early("no such device anywhere")
+    with pytest.raises(EnvbakeError, match="no OpenCL device matches 'no such device anywhere'"):
+        runtime.get("no such device anywhere")
+    assert runtime._opening == {}
+
+
 def test_includes_are_expanded():
     text = runtime.load_source("cubemap.cl")
     assert '#include "common.h"' not in text and "inline int dir_to_face" in text
