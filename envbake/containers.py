@@ -10,7 +10,7 @@ from pathlib import Path
 from . import __version__
 from .errors import InputError, OptionError
 from .fileio import write_json
-from .options import CONTAINERS
+from .options import CONTAINERS, check_choice
 from .texture import Texture
 
 _EXTENSIONS = {".ktx2": "ktx2", ".dds": "dds", ".exr": "exr", ".ktx": "ktx1"}
@@ -25,8 +25,7 @@ CONVENTIONS = {
 
 def container_for(path, container: str | None = None) -> str:
     if container:
-        if container not in CONTAINERS:
-            raise OptionError(f"--container must be one of {', '.join(CONTAINERS)}, not '{container}'")
+        check_choice("container", container, CONTAINERS)
         return container
     ext = Path(path).suffix.lower()
     if ext not in _EXTENSIONS or _EXTENSIONS[ext] == "ktx1":

@@ -24,7 +24,8 @@ SIGN_METHODS = ("winding", "parity", "none")
 SDF_CONTAINERS = ("ktx2", "dds", "raw")
 
 
-def _one_of(flag: str, value, choices) -> None:
+def check_choice(flag: str, value, choices) -> None:
+    """OptionError naming --flag and its choices unless `value` is one of them."""
     if value not in choices:
         raise OptionError(f"--{flag} must be one of {', '.join(choices)}, not '{value}'")
 
@@ -55,7 +56,7 @@ CUBEMAP_DEFAULTS = CubemapOptions()
 
 
 def check_cubemap(options: CubemapOptions) -> None:
-    _one_of("format", options.format, COLOR_FORMATS)
+    check_choice("format", options.format, COLOR_FORMATS)
     n = options.face_size
     if n is not None and (n < 1 or n & (n - 1)):
         raise OptionError(f"--size must be a power of two, not {n}")
@@ -101,10 +102,10 @@ PREFILTER_DEFAULTS = PrefilterOptions()
 
 def check_prefilter(options: PrefilterOptions) -> int:
     """Validate `options`; returns the level count L."""
-    _one_of("method", options.method, METHODS)
-    _one_of("ndf", options.ndf, NDFS)
-    _one_of("format", options.format, COLOR_FORMATS)
-    _one_of("container", options.container, CONTAINERS)
+    check_choice("method", options.method, METHODS)
+    check_choice("ndf", options.ndf, NDFS)
+    check_choice("format", options.format, COLOR_FORMATS)
+    check_choice("container", options.container, CONTAINERS)
     n = options.face_size
     if n < 8 or n & (n - 1):
         raise OptionError(f"--size must be a power of two >= 8, not {n}")
@@ -149,11 +150,11 @@ LUT_DEFAULTS = LutOptions()
 def check_lut(options: LutOptions) -> None:
     if not 1 <= options.size <= 8192:
         raise OptionError(f"--size must be between 1 and 8192, not {options.size}")
-    _one_of("ndf", options.ndf, NDFS)
-    _one_of("geometry", options.geometry, GEOMETRIES)
+    check_choice("ndf", options.ndf, NDFS)
+    check_choice("geometry", options.geometry, GEOMETRIES)
     if not 2 <= options.samples <= 64:
         raise OptionError(f"--samples must be between 2 and 64, not {options.samples}")
-    _one_of("format", options.format, LUT_FORMATS)
+    check_choice("format", options.format, LUT_FORMATS)
 
 
 # -- sdf ------------------------------------------------------------------------------------------
@@ -184,10 +185,10 @@ SDF_DEFAULTS = SdfOptions()
 
 
 def check_sdf(options: SdfOptions) -> None:
-    _one_of("format", options.format, SDF_FORMATS)
-    _one_of("sign", options.sign, SIGN_METHODS)
+    check_choice("format", options.format, SDF_FORMATS)
+    check_choice("sign", options.sign, SIGN_METHODS)
     if options.container is not None:
-        _one_of("container", options.container, SDF_CONTAINERS)
+        check_choice("container", options.container, SDF_CONTAINERS)
     if options.padding < 0:
         raise OptionError(f"--padding must be 0 or more, not {options.padding}")
     if options.voxel_size is not None:
