@@ -55,6 +55,7 @@ from typing import Callable
 
 from . import __version__
 from . import options as stage_options
+from . import runtime  # numpy-free; it loads pyopencl only when a device is opened
 from .errors import EnvbakeError, InputError, OptionError
 from .fileio import write_json
 
@@ -391,7 +392,7 @@ def _compute_keys(root: Path, jobs: list[Job]) -> None:
                 hashes.append([rel, contents[rel]])
             spec = getattr(job.options, "device", None)
             if spec not in devices:
-                devices[spec] = _device_identity(spec)
+                devices[spec] = runtime.device_identity(spec)  # outputs are byte-identical per device
         except EnvbakeError as exc:
             job.status, job.error = "failed", str(exc)
             continue
@@ -403,20 +404,11 @@ def _compute_keys(root: Path, jobs: list[Job]) -> None:
 
 def kernel_sources_hash() -> str:
     """sha256 over every file of envbake.runtime.kernel_dir(), names and contents."""
-    from . import runtime
-
     h = hashlib.sha256()
     for path in sorted(runtime.kernel_dir().iterdir()):
         if path.is_file() and path.suffix in (".cl", ".h"):
             h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
-
-
-def _device_identity(spec: str | None) -> dict:
-    # Results are byte-identical per device, so the device is part of the key.
-    from . import runtime
-
-    return runtime.device_identity(spec)
 
 
 def _input_hash(path: Path, rel: str) -> str:
@@ -717,8 +709,6 @@ class _Worker:
 
 
 def _default_jobs(jobs: list[Job]) -> int:
-    from . import runtime
-
     with contextlib.suppress(EnvbakeError):
         if runtime.choose_device(getattr(jobs[0].options, "device", None))[0].type == "gpu":
             return 1
