@@ -51,9 +51,9 @@ def cubemap(source, output, options: CubemapOptions = CUBEMAP_DEFAULTS,
             progress: Progress | None = None) -> CubemapResult:
     """Read `source`, bake its cube map and write it to `output` (plus `output`.json)."""
     check_options(options)
-    runtime.open_early(options.device, ("cubemap.cl", "formats.cl"))
+    runtime.open_early(options.device, ("hdri.cl", "cubemap.cl", "formats.cl"))
     env = source if isinstance(source, Environment) else read_hdri(
-        source, options.layout, inf_value=inf_value_for(options.format))
+        source, options.layout, inf_value=inf_value_for(options.format), device=options.device)
     n = options.face_size or env.face_size_hint
     levels = bake(env, n, mips=options.mips, rotate=options.rotate, device=options.device, progress=progress)
     return write(env, levels, output, options)

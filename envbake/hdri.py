@@ -48,9 +48,13 @@ class Environment:
         return max(1, 1 << int(round(np.log2(max(n, 1)))))
 
 
-def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0) -> Environment:
-    """Read an HDR image. NaN and negative texels become 0 and +Inf becomes `inf_value`, with a warning."""
+def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0,
+              device: str | None = None) -> Environment:
+    """Read an HDR image. NaN and negative texels become 0 and +Inf becomes `inf_value`, with a
+    warning; the RGBA packing runs on the OpenCL `device` the bake will use."""
     import OpenImageIO as oiio
+
+    from . import runtime
 
     path = Path(path)
     if not path.exists():
@@ -76,7 +80,8 @@ def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0) -> En
             raise InputError(path, f"has {nch} channel{'s' if nch != 1 else ''}; an environment needs RGB "
                                    "(a single-channel image is not an HDRI)")
         basetype = str(spec.format).lower()
-        pixels = inp.read_image(0, 0, 0, 3, "float")
+        # half files stay half until the packing kernel: half the memory to fill and copy
+        pixels = inp.read_image(0, 0, 0, 3, "half" if basetype == "half" else "float")
         err = inp.geterror()
     finally:
         inp.close()
@@ -85,18 +90,16 @@ def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0) -> En
     layout = layout or _detect_layout(path, w, h)
     if layout not in LAYOUTS:
         raise InputError(path, f"unknown layout '{layout}' (choose from {', '.join(LAYOUTS)})")
-    rgba = np.empty((h, w, 4), np.float32)
-    rgba[..., :3] = pixels.reshape(h, w, 3)
-    rgba[..., 3] = 1.0
-
+    pixels = pixels.reshape(h, w, 3)
     if basetype in ("uint8", "int8", "uint16", "int16"):
         log.warning("%s: %s image is not HDR; decoding sRGB to linear", path, basetype)
         colorspace = spec.get_string_attribute("oiio:ColorSpace", "").lower()
         if "linear" not in colorspace:
-            rgb = rgba[..., :3]
-            rgba[..., :3] = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
-
-    _sanitize(rgba, path, inf_value)
+            pixels = np.where(pixels <= 0.04045, pixels / 12.92, ((pixels + 0.055) / 1.055) ** 2.4)
+    rgba, (nan, negative, pinf) = pack_rgba(runtime.get(device), pixels, inf_value)
+    if nan or negative or pinf:
+        log.warning("%s: replaced %d NaN and %d negative values with 0 and %d +Inf with %g",
+                    path, nan, negative, pinf, inf_value)
     env = Environment(str(path), hashlib.sha256(data).hexdigest(), w, h, layout)
     if layout == "equirect":
         env.equirect = rgba
@@ -113,28 +116,25 @@ def _detect_layout(path, w: int, h: int) -> str:
                            "6:1 or 1:6 strip (or pass --layout)")
 
 
-def _sanitize(img: np.ndarray, path, inf_value: float) -> np.ndarray:
-    """Replace NaN and negatives (with -Inf) by 0 and +Inf by `inf_value`, in place, with a warning."""
-    if not img.size:
-        return img
-    lo, hi = img.min(), img.max()  # the common case in two reductions (NaN fails both tests)
-    if lo >= 0.0 and hi < np.inf:
-        return img
-    flat = img.reshape(-1)
-    nan = negative = pinf = 0
-    if not lo >= 0.0:
-        bad = np.flatnonzero(~(flat >= 0.0))  # NaN compares false
-        nan = int(np.isnan(flat[bad]).sum())
-        negative = bad.size - nan
-        flat[bad] = 0.0
-    if not hi < np.inf:
-        inf = np.flatnonzero(flat == np.inf)
-        pinf = inf.size
-        flat[inf] = inf_value
-    if nan or negative or pinf:
-        log.warning("%s: replaced %d NaN and %d negative values with 0 and %d +Inf with %g",
-                    path, nan, negative, pinf, inf_value)
-    return img
+PACK_RUNS = 64  # work-items per image row in the packing kernels (hdri.cl), each one contiguous run
+
+
+def pack_rgba(rt, rgb: np.ndarray, inf_value: float) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """(h, w, 3) half or float RGB → (h, w, 4) float32 RGBA with alpha 1, NaN and negatives (with
+    -Inf) → 0, +Inf → `inf_value`; also the counts (NaN, negative, +Inf) it replaced."""
+    h, w = rgb.shape[:2]
+    half_src = rgb.dtype == np.float16
+    src = np.ascontiguousarray(rgb, np.float16 if half_src else np.float32)
+    rgba = np.empty((h, w, 4), np.float32)
+    counts = np.zeros((h, PACK_RUNS, 4), np.int32)
+    if rgba.size:
+        dst, dst_counts = rt.wrap(rgba, writable=True), rt.wrap(counts, writable=True)
+        rt.run("pack_rgb", (PACK_RUNS, h), rt.wrap(src), np.int32(half_src), np.int32(w),
+               np.float32(inf_value), dst, dst_counts)
+        rt.to_host(dst, out=rgba)
+        rt.to_host(dst_counts, out=counts)
+    total = counts.reshape(-1, 4).sum(axis=0, dtype=np.int64)
+    return rgba, (int(total[0]), int(total[1]), int(total[2]))
 
 
 def _tiles(layout: str):

@@ -83,9 +83,9 @@ def prefilter(source, output_dir=None, options: PrefilterOptions = PREFILTER_DEF
     """Read `source` (a path or an Environment) and write its prefiltered IBL set into `output_dir`
     (default `<stem>_ibl`): specular.<ext>, irradiance.<ext>, skybox.<ext> with `skybox`, manifest.json."""
     levels_count = check_options(options)
-    runtime.open_early(options.device, ("cubemap.cl", "prefilter.cl", "formats.cl"))
+    runtime.open_early(options.device, ("hdri.cl", "cubemap.cl", "prefilter.cl", "formats.cl"))
     env = source if isinstance(source, Environment) else read_hdri(
-        source, options.layout, inf_value=inf_value_for(options.format))
+        source, options.layout, inf_value=inf_value_for(options.format), device=options.device)
     out_dir = Path(output_dir) if output_dir is not None else Path(f"{Path(env.path).stem}_ibl")
     ext = "." + options.container
     total = levels_count + 3

@@ -180,7 +180,7 @@ def _preview_ibl(folder: Path, manifest: dict, options: PreviewOptions, progress
         raise InputError(folder / "manifest.json", "has no irradiance cube (bake without --no-irradiance)")
     irradiance = _rgba(_read_levels(folder / manifest["irradiance"]["file"], "cube")[0])
     lut_table, lut_record = _load_lut(options, ndf)
-    env = read_hdri(_source_path(folder, manifest["source"]))
+    env = read_hdri(_source_path(folder, manifest["source"]), device=options.device)
     if env.equirect is None:
         raise InputError(env.path, f"the reference renders from an equirect source, not a {env.layout}")
     if manifest["source"].get("sha256") not in (None, env.sha256):

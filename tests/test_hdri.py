@@ -1,0 +1,41 @@
+"""hdri.pack_rgba (the read's packing kernel) against a numpy reference of the same rules."""
+
+import numpy as np
+import pytest
+
+from envbake import hdri, runtime
+
+
+def reference(rgb: np.ndarray, inf_value: float):
+    x = rgb.astype(np.float32)
+    nan, negative, pinf = int(np.isnan(x).sum()), int((x < 0).sum()), int((x == np.inf).sum())
+    x = np.where(np.isnan(x) | (x < 0), 0.0, x)
+    x = np.where(x == np.inf, inf_value, x).astype(np.float32)
+    rgba = np.concatenate([x, np.ones(x.shape[:2] + (1,), np.float32)], axis=-1)
+    return rgba, (nan, negative, pinf)
+
+
+@pytest.mark.parametrize("dtype", [np.float16, np.float32])
+@pytest.mark.parametrize("shape", [(3, 5), (7, 64), (5, 1021), (4, 4096)])
+def test_pack_matches_numpy_with_every_kind_of_bad_value(dtype, shape):
+    rng = np.random.default_rng(shape[1])
+    rgb = (rng.random(shape + (3,)) * 100.0).astype(dtype)
+    flat = rgb.reshape(-1)
+    bad = rng.choice(flat.size, size=min(flat.size, 40), replace=False)
+    flat[bad[0::4]] = np.nan
+    flat[bad[1::4]] = -rng.random(len(bad[1::4])) * 3.0
+    flat[bad[2::4]] = np.inf
+    flat[bad[3::4]] = -np.inf
+    flat[-1] = np.inf  # the last value of the last row (the scalar tail of a run)
+    rgba, counts = hdri.pack_rgba(runtime.get(), rgb, 1e30)
+    want, want_counts = reference(rgb, 1e30)
+    assert counts == want_counts and counts[0] > 0 and counts[2] > 0
+    np.testing.assert_array_equal(rgba, want)
+
+
+def test_clean_image_counts_nothing():
+    rgb = np.linspace(0.0, 65504.0, 6 * 40 * 3, dtype=np.float32).reshape(6, 40, 3).astype(np.float16)
+    rgba, counts = hdri.pack_rgba(runtime.get(), rgb, 65504.0)
+    assert counts == (0, 0, 0)
+    np.testing.assert_array_equal(rgba[..., :3], rgb.astype(np.float32))
+    assert (rgba[..., 3] == 1.0).all()
