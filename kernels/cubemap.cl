@@ -214,6 +214,20 @@ __kernel void resample_equirect8(__global const float4 *img, int w, int h, int n
     LANE_STORE(4); LANE_STORE(5); LANE_STORE(6); LANE_STORE(7);
 }
 
+/* Above this face size, the mip weights are the solid-angle density at each texel's centre: the
+ * weight ratios within a 2 x 2 block then differ from exact solid angles' by about 0.6 n^-3
+ * (1e-6 at n = 128), and the exact formula would be 90 % of a 1024 -> 512 step on a CPU. */
+#define EXACT_WEIGHTS_MAX 64
+
+/* Solid angle of texel (i, j) of an n-face, up to a factor common to the whole face. */
+inline float texel_weight(int n, int i, int j)
+{
+    if (n <= EXACT_WEIGHTS_MAX)
+        return texel_solid_angle(n, i, j);
+    float inv = 2.0f / (float)n;
+    return face_jacobian(((float)i + 0.5f) * inv - 1.0f, ((float)j + 0.5f) * inv - 1.0f);
+}
+
 /* Next mip level: each texel is the solid-angle weighted mean of its 2 x 2 children, so the
  * level keeps the energy of the one above it. The weights are the same on every face, so one
  * work-item does all six. Global size (n/2, n/2) or (n/2, n/2, 1) with n the source size. */
@@ -221,8 +235,8 @@ __kernel void cube_downsample(__global const float4 *src, int n, __global float4
 {
     int i = get_global_id(0), j = get_global_id(1);
     int half_n = n >> 1;
-    float w00 = texel_solid_angle(n, 2 * i, 2 * j), w10 = texel_solid_angle(n, 2 * i + 1, 2 * j);
-    float w01 = texel_solid_angle(n, 2 * i, 2 * j + 1), w11 = texel_solid_angle(n, 2 * i + 1, 2 * j + 1);
+    float w00 = texel_weight(n, 2 * i, 2 * j), w10 = texel_weight(n, 2 * i + 1, 2 * j);
+    float w01 = texel_weight(n, 2 * i, 2 * j + 1), w11 = texel_weight(n, 2 * i + 1, 2 * j + 1);
     float wsum = w00 + w10 + w01 + w11;
     for (int face = 0; face < 6; ++face) {
         __global const float4 *p = src + (face * n + 2 * j) * n + 2 * i;

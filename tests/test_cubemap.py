@@ -89,19 +89,21 @@ def test_rotate_turns_about_plus_y(tmp_path):
     np.testing.assert_allclose(cube.rotate_y(np.array([1.0, 0, 0]), 90.0), [0, 0, -1], atol=1e-12)
 
 
-def test_mip_chain_preserves_energy(tmp_path):
-    src = write_image(tmp_path / "dirs.exr", direction_coded(256) ** 4)
-    levels, _ = bake_levels(src, 32, tmp_path)
-    assert [lv.shape[1] for lv in levels] == [32, 16, 8, 4, 2, 1]
+# 32: every level takes exact solid angles; 256: the large levels take the centre's solid-angle density
+@pytest.mark.parametrize("n", [32, 256])
+def test_mip_chain_preserves_energy(tmp_path, n):
+    src = write_image(tmp_path / "dirs.exr", direction_coded(8 * n) ** 4)
+    levels, _ = bake_levels(src, n, tmp_path)
+    assert [lv.shape[1] for lv in levels] == [n >> i for i in range(n.bit_length())]
     energy = [np.einsum("fjic,ji->c", lv[..., :3].astype(np.float64), cube.texel_solid_angles(lv.shape[1]))
               for lv in levels]
     for e in energy[1:]:
         np.testing.assert_allclose(e, energy[0], rtol=2e-4)
     # each texel is the solid-angle weighted mean of its 2 x 2 children (exact solid angles here)
-    fine, coarse = levels[0][..., :3].astype(np.float64), levels[1][..., :3]
-    omega = cube.texel_solid_angles(32)
-    wsum = omega.reshape(16, 2, 16, 2).sum(axis=(1, 3))
-    expect = np.einsum("fjaibc,jaib->fjic", fine.reshape(6, 16, 2, 16, 2, 3), omega.reshape(16, 2, 16, 2))
+    fine, coarse, h = levels[0][..., :3].astype(np.float64), levels[1][..., :3], n // 2
+    omega = cube.texel_solid_angles(n)
+    wsum = omega.reshape(h, 2, h, 2).sum(axis=(1, 3))
+    expect = np.einsum("fjaibc,jaib->fjic", fine.reshape(6, h, 2, h, 2, 3), omega.reshape(h, 2, h, 2))
     np.testing.assert_allclose(coarse, expect / wsum[None, :, :, None], rtol=1e-4)
 
 
