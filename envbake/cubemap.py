@@ -3,8 +3,9 @@
     import envbake
     result = envbake.cubemap("sky.exr", "sky_cube.ktx2", envbake.CubemapOptions(face_size=512))
 
-Each texel of level 0 is the solid-angle weighted mean of k × k bilinear source lookups over
-its footprint, with k chosen from the ratio of texel size to source pixel size; each further
+Each texel of level 0 is the solid-angle weighted mean of the bilinear source over its footprint:
+k × k lookups, with k chosen from the ratio of texel size to source pixel size, or on the side
+faces of an equirect source exact integrals over a few strips (kernels/cubemap.cl); each further
 level is the solid-angle weighted mean of its 2 × 2 children, down to 1 × 1.
 """
 

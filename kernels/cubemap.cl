@@ -1,4 +1,6 @@
 /* cubemap.cl — equirect (or cube) source -> cube face texels, and the cube mip chain. */
+
+
 #include "common.h"
 
 /* Solid-angle density of face point (sc, tc): dOmega/dA = (1 + sc^2 + tc^2)^(-3/2). */
@@ -137,18 +139,65 @@ __kernel void resample_to_cube(__global const float4 *src, int w, int h, int m, 
     out[(face * n + j) * n + i] = mean;
 }
 
-/* One tap's bilinear lookup for lane L of resample_equirect8 (pixel indices i00..i11, weights fx, fy). */
+/* ---- resample_equirect8: eight texels of a face row per work-item, in float8 lanes ----------- */
+
+/* One bilinear lookup per lane at pixel coordinates (tx, ty) (x > -16), weighted by tw, added to
+ * acc0..acc7 and wsum: the positions are SIMD, only the four pixel reads go lane by lane. */
 #define LANE_TAP(L) { \
     float4 p00 = img[i00.s##L], p01 = img[i01.s##L], p10 = img[i10.s##L], p11 = img[i11.s##L]; \
     float4 top = p00 + (p01 - p00) * fx.s##L, bottom = p10 + (p11 - p10) * fx.s##L; \
     acc##L += wgt.s##L * (top + (bottom - top) * fy.s##L); }
+#define TAP8(tx, ty, tw) { \
+    float8 x = (tx), y = (ty), wgt = (tw); \
+    int8 xi = convert_int8(x + 16.0f) - 16, yi = convert_int8(y + 16.0f) - 16;  /* floor */ \
+    float8 fx = x - convert_float8(xi), fy = y - convert_float8(yi); \
+    xi = xi < 0 ? xi + w : (xi >= w ? xi - w : xi);  /* wrap in u */ \
+    int8 x1 = xi + 1 >= w ? xi + 1 - w : xi + 1, y1 = yi + 1; \
+    yi = yi < 0 ? 0 : (yi > h - 1 ? h - 1 : yi); \
+    y1 = y1 < 0 ? 0 : (y1 > h - 1 ? h - 1 : y1); \
+    int8 i00 = yi * w + xi, i01 = yi * w + x1, i10 = y1 * w + xi, i11 = y1 * w + x1; \
+    LANE_TAP(0) LANE_TAP(1) LANE_TAP(2) LANE_TAP(3) LANE_TAP(4) LANE_TAP(5) LANE_TAP(6) LANE_TAP(7) \
+    wsum += wgt; }
+
+/* Lane L's strip of a side-face texel: sum over 4 rows (from r0) x 3 columns (cols) of the
+ * separable weights wq x wx times the pixel, added to acc##L. */
+#define LANE_STRIP(L) { \
+    float4 strip = 0.0f; \
+    for (int q = 0; q < 4; ++q) { \
+        int r = r0.s##L + q; \
+        r = (r < 0 ? 0 : (r > h - 1 ? h - 1 : r)) * w; \
+        strip += wq[q].s##L * (wx[0].s##L * img[r + cols[0].s##L] + wx[1].s##L * img[r + cols[1].s##L] \
+                               + wx[2].s##L * img[r + cols[2].s##L]); } \
+    acc##L += strip; }
 
 #define LANE_STORE(L) out[row + L] = (float4)(acc##L.xyz / wsum.s##L, 1.0f)
 
-/* resample_to_cube's equirect fast path for eight neighbouring texels of a face row at once: the
- * set-up and every tap's position are float8 arithmetic (SIMD on a CPU), only the four pixel reads
- * of a tap go lane by lane. Same sums as footprint_mean_tiled. A work-item with a lane near a pole
- * takes footprint_mean for all eight. Global size (n / 8, n, 6), n a multiple of 8. */
+/* The largest of eight lanes. */
+inline float max8(float8 v)
+{
+    float4 m4 = fmax(v.lo, v.hi);
+    float2 m2 = fmax(m4.lo, m4.hi);
+    return fmax(m2.x, m2.y);
+}
+
+/* Integral of the unit hat max(0, 1 - |t|) from -1 to t: the weight a bilinear lookup gives a
+ * pixel, integrated along one axis. */
+inline float8 hat_cdf8(float8 t)
+{
+    t = t < -1.0f ? -1.0f : (t > 1.0f ? 1.0f : t);
+    return 0.5f + t * (1.0f - 0.5f * abs8(t));
+}
+
+/* The mean of the bilinear source over each texel's footprint, weighted by solid angle, three ways:
+ *  - within POLAR_RHO2 of a pole (any lane): k x k exact direction lookups;
+ *  - side faces, footprints under 2 pixels tall: u depends on sc alone, so the footprint is a
+ *    parallelogram with vertical sides. It is cut into m vertical strips under a pixel wide, each
+ *    integrated exactly as its centre's axis-aligned rectangle (3 columns x 4 rows of pixels, with
+ *    weights from hat_cdf8): at 4096 x 2048 -> 1024² under half the time of 5 x 5 lookups, and
+ *    closer to the exact integral (forest.exr at 256² from 1024 x 512: p99 0.66 % against 0.95 %;
+ *    on the polar faces, strips along a slanted footprint need 4x as many for the lookups' error);
+ *  - elsewhere: k x k lookups along the texel centre's Jacobian (the map is close to affine there).
+ * Global size (n / 8, n, 6), n a multiple of 8. */
 __kernel void resample_equirect8(__global const float4 *img, int w, int h, int n, int k,
                                  float cos_r, float sin_r, __global float4 *out)
 {
@@ -166,48 +215,77 @@ __kernel void resample_equirect8(__global const float4 *img, int w, int h, int n
     float8 rinv = rsqrt(px * px + py * py + pz * pz);
     float8 dx = px * rinv, dy = py * rinv, dz = pz * rinv;
     float8 rho2 = dx * dx + dz * dz;
-    int8 polar = rho2 < POLAR_RHO2;
-    int4 p4 = polar.lo | polar.hi;
-    int2 p2 = p4.lo | p4.hi;
-    if (p2.x | p2.y) {
-        for (int l = 0; l < 8; ++l) {
-            float sc = ((float)(i0 + l) + 0.5f) * inv - 1.0f;
-            float4 mean = footprint_mean(img, w, h, 0, face, sc, tc0, inv, k, cos_r, sin_r);
-            mean.w = 1.0f;
-            out[row + l] = mean;
-        }
-        return;
-    }
-    /* the Jacobian of pixel coordinates (u w, v h) with respect to (sc, tc), as in footprint_mean_tiled */
-    float8 dse = (es.x * dx + es.y * dy + es.z * dz), dte = (et.x * dx + et.y * dy + et.z * dz);
-    float8 dsx = (es.x - dx * dse) * rinv, dsy = (es.y - dy * dse) * rinv, dsz = (es.z - dz * dse) * rinv;
-    float8 dtx = (et.x - dx * dte) * rinv, dty = (et.y - dy * dte) * rinv, dtz = (et.z - dz * dte) * rinv;
-    float8 rho = sqrt(rho2);
-    float8 su = (float)w / (2.0f * PI_F) / rho2, sv = -(float)h / PI_F / rho;
-    float8 jux = (dx * dsz - dz * dsx) * su, juy = (dx * dtz - dz * dtx) * su;
-    float8 jvx = dsy * sv, jvy = dty * sv;
-    float8 cx = (0.5f + atan2_8(dz, dx) * (0.5f / PI_F)) * (float)w - 0.5f;
-    float8 cy = atan2_8(rho, dy) * ((float)h / PI_F) - 0.5f;
-    float8 r2c = 1.0f + sc0 * sc0 + tc0 * tc0, gs = -3.0f * sc0 / r2c, gt = -3.0f * tc0 / r2c;
     float4 acc0 = 0.0f, acc1 = 0.0f, acc2 = 0.0f, acc3 = 0.0f, acc4 = 0.0f, acc5 = 0.0f, acc6 = 0.0f, acc7 = 0.0f;
     float8 wsum = 0.0f;
     float step = inv / (float)k, first = 0.5f * step - 0.5f * inv;
-    for (int b = 0; b < k; ++b) {
-        float ot = first + (float)b * step;
-        for (int a = 0; a < k; ++a) {
-            float os = first + (float)a * step;
-            float8 wgt = 1.0f + gs * os + gt * ot;
-            float8 x = cx + jux * os + juy * ot, y = cy + jvx * os + jvy * ot;
-            int8 xi = convert_int8(x + 16.0f) - 16, yi = convert_int8(y + 16.0f) - 16;  /* floor, x > -16 */
-            float8 fx = x - convert_float8(xi), fy = y - convert_float8(yi);
-            xi = xi < 0 ? xi + w : (xi >= w ? xi - w : xi);  /* wrap in u */
-            int8 x1 = xi + 1 >= w ? xi + 1 - w : xi + 1;
-            int8 y1 = yi + 1;
-            yi = yi < 0 ? 0 : (yi > h - 1 ? h - 1 : yi);
-            y1 = y1 < 0 ? 0 : (y1 > h - 1 ? h - 1 : y1);
-            int8 i00 = yi * w + xi, i01 = yi * w + x1, i10 = y1 * w + xi, i11 = y1 * w + x1;
-            LANE_TAP(0) LANE_TAP(1) LANE_TAP(2) LANE_TAP(3) LANE_TAP(4) LANE_TAP(5) LANE_TAP(6) LANE_TAP(7)
-            wsum += wgt;
+
+    if (-max8(-rho2) < POLAR_RHO2) {  /* exact lookups, weighted by dOmega/dA = (1 + sc^2 + tc^2)^(-3/2) */
+        for (int b = 0; b < k; ++b) {
+            float tc = tc0 + first + (float)b * step;
+            for (int a = 0; a < k; ++a) {
+                float8 sc = sc0 + (first + (float)a * step);
+                float8 qx = f0.x + es.x * sc + et.x * tc, qy = f0.y + es.y * sc + et.y * tc;
+                float8 qz = f0.z + es.z * sc + et.z * tc;
+                float8 qinv = rsqrt(qx * qx + qy * qy + qz * qz), jac = rsqrt(1.0f + sc * sc + tc * tc);
+                float8 ex = qx * qinv, ey = qy * qinv, ez = qz * qinv;
+                TAP8((0.5f + atan2_8(ez, ex) * (0.5f / PI_F)) * (float)w - 0.5f,
+                     atan2_8(sqrt(ex * ex + ez * ez), ey) * ((float)h / PI_F) - 0.5f, jac * jac * jac)
+            }
+        }
+    } else {
+        /* the Jacobian of pixel coordinates (u w, v h) with respect to (sc, tc), as in footprint_mean_tiled */
+        float8 dse = (es.x * dx + es.y * dy + es.z * dz), dte = (et.x * dx + et.y * dy + et.z * dz);
+        float8 dsx = (es.x - dx * dse) * rinv, dsy = (es.y - dy * dse) * rinv, dsz = (es.z - dz * dse) * rinv;
+        float8 dtx = (et.x - dx * dte) * rinv, dty = (et.y - dy * dte) * rinv, dtz = (et.z - dz * dte) * rinv;
+        float8 rho = sqrt(rho2);
+        float8 su = (float)w / (2.0f * PI_F) / rho2, sv = -(float)h / PI_F / rho;
+        float8 jux = (dx * dsz - dz * dsx) * su, juy = (dx * dtz - dz * dtx) * su;
+        float8 jvx = dsy * sv, jvy = dty * sv;
+        float8 cx = (0.5f + atan2_8(dz, dx) * (0.5f / PI_F)) * (float)w - 0.5f;
+        float8 cy = atan2_8(rho, dy) * ((float)h / PI_F) - 0.5f;
+        /* dOmega/dA to first order across the texel, 1 at its centre (see footprint_mean_tiled) */
+        float8 r2c = 1.0f + sc0 * sc0 + tc0 * tc0, gs = -3.0f * sc0 / r2c, gt = -3.0f * tc0 / r2c;
+        float8 height = inv * abs8(jvy), width = inv * abs8(jux);
+        if (face != 2 && face != 3 && max8(height) < 2.0f) {
+            int m = max(2, (int)max8(width) + 1);  /* strips, each under a pixel wide */
+            width /= (float)m;
+            float8 inv_height = 1.0f / height, inv_width = 1.0f / width;
+            /* pixel positions relative to the pixel under the centre: float32 keeps 1e-7 of a pixel
+             * there, where absolute ones (up to w) would lose 1e-4 of each hat integral */
+            int8 cx_i = convert_int8(cx + 16.0f) - 16, cy_i = convert_int8(cy + 16.0f) - 16;  /* floor */
+            float8 cx_f = cx - convert_float8(cx_i), cy_f = cy - convert_float8(cy_i);
+            for (int a = 0; a < m; ++a) {
+                float os = ((float)a + 0.5f) * (inv / (float)m) - 0.5f * inv;
+                float8 wstrip = 1.0f + gs * os;
+                float8 xc = cx_f + jux * os, yc = cy_f + jvx * os;
+                float8 x0 = xc - 0.5f * width, x1 = xc + 0.5f * width;
+                float8 y0 = yc - 0.5f * height, y1 = yc + 0.5f * height;
+                int8 c0 = convert_int8(x0 + 16.0f) - 16, r0 = convert_int8(y0 + 16.0f) - 16;  /* floor */
+                float8 wx[3], wq[4];
+                int8 cols[3];
+                for (int c = 0; c < 3; ++c) {
+                    float8 centre = convert_float8(c0 + c);
+                    wx[c] = (hat_cdf8(x1 - centre) - hat_cdf8(x0 - centre)) * inv_width;
+                    int8 col = cx_i + c0 + c;
+                    cols[c] = col < 0 ? col + w : (col >= w ? col - w : col);  /* wrap in u */
+                }
+                r0 += cy_i;
+                for (int q = 0; q < 4; ++q) {
+                    float8 centre = convert_float8(r0 - cy_i + q);
+                    wq[q] = (hat_cdf8(y1 - centre) - hat_cdf8(y0 - centre)) * inv_height * wstrip;
+                }
+                LANE_STRIP(0) LANE_STRIP(1) LANE_STRIP(2) LANE_STRIP(3)
+                LANE_STRIP(4) LANE_STRIP(5) LANE_STRIP(6) LANE_STRIP(7)
+                wsum += wstrip;
+            }
+        } else {
+            for (int b = 0; b < k; ++b) {
+                float ot = first + (float)b * step;
+                for (int a = 0; a < k; ++a) {
+                    float os = first + (float)a * step;
+                    TAP8(cx + jux * os + juy * ot, cy + jvx * os + jvy * ot, 1.0f + gs * os + gt * ot)
+                }
+            }
         }
     }
     LANE_STORE(0); LANE_STORE(1); LANE_STORE(2); LANE_STORE(3);
