@@ -43,53 +43,60 @@ FORMATS = {f.name: f for f in [
 
 
 
-def encode(name: str, array: np.ndarray) -> bytes:
-    """float32 texels (..., channels) → the format's bytes."""
+def encode(name: str, array: np.ndarray) -> memoryview:
+    """float32 texels (..., channels) → the format's bytes (a memoryview over them, not a copy)."""
     fmt = FORMATS[name]
     a = np.asarray(array, dtype=np.float32)
     if a.shape[-1] != fmt.channels:
         raise ValueError(f"{name} needs {fmt.channels} channels, got {a.shape[-1]}")
+    if name in ("rgba16f", "rg16f", "r16f"):
+        return _bytes(to_half(a))
     # A NaN or Inf must never reach a file: NaN -> 0, ±Inf -> ± the format's largest finite value.
     # Two reductions find the common case (all finite, NaN propagates into both) without a pass per rule.
     lo, hi = (float(a.min()), float(a.max())) if a.size else (0.0, 0.0)
     if not (math.isfinite(lo) and math.isfinite(hi)):
         a = np.nan_to_num(a, nan=0.0, posinf=fmt.max_value, neginf=-fmt.max_value)
-    if name in ("rgba16f", "rg16f", "r16f"):
-        if lo < -HALF_MAX or hi > HALF_MAX or not (math.isfinite(lo) and math.isfinite(hi)):
-            a = np.clip(a, -HALF_MAX, HALF_MAX)
-        return to_half(a).tobytes()
     if name in ("rgba32f", "rg32f", "r32f"):
-        return a.astype("<f4").tobytes()
+        return _bytes(a.astype("<f4"))
     if name == "r8":
-        return np.round(np.clip(a, 0.0, 1.0) * 255.0).astype(np.uint8).tobytes()
+        return _bytes(np.round(np.clip(a, 0.0, 1.0) * 255.0).astype(np.uint8))
     if name == "rgb9e5":
-        return encode_rgb9e5(a).astype("<u4").tobytes()
+        return _bytes(encode_rgb9e5(a).astype("<u4"))
     if name == "b10g11r11":
-        return encode_b10g11r11(a).astype("<u4").tobytes()
+        return _bytes(encode_b10g11r11(a).astype("<u4"))
     raise KeyError(name)
+
+
+def _bytes(a: np.ndarray) -> memoryview:
+    return memoryview(np.ascontiguousarray(a)).cast("B")
 
 
 HALF_KERNEL_MIN = 1 << 18  # values; below this numpy is as quick as a kernel launch
 
 
 def to_half(a: np.ndarray) -> np.ndarray:
-    """float32 → IEEE half '<f2', round to nearest even. Large arrays go to the OpenCL device this
-    process baked on, if any (on PoCL 7x faster than numpy's astype, which converts in scalar code);
-    the bits are the same either way."""
+    """float32 → IEEE half '<f2', round to nearest even, NaN → 0 and anything beyond ±HALF_MAX
+    (±Inf too) → ±HALF_MAX, so no file gets an Inf. Large arrays go to the OpenCL device this
+    process baked on, if any (on PoCL 7x faster than numpy's astype, which converts in scalar
+    code); the bits are the same either way."""
     from . import runtime
 
     rt = runtime.active()
     flat = np.ascontiguousarray(a, dtype=np.float32).reshape(-1)
     if rt is None or flat.size < HALF_KERNEL_MIN:
-        return a.astype("<f2")
+        return _half_numpy(flat).reshape(a.shape)
     quads = flat.size // 4
     out = np.empty(flat.size, "<f2")
     head = out[:4 * quads]
     dst = rt.wrap(head, writable=True)
     rt.run("float_to_half", (quads,), rt.wrap(flat[:4 * quads]), dst)
     rt.to_host(dst, out=head)
-    out[4 * quads:] = flat[4 * quads:].astype("<f2")
+    out[4 * quads:] = _half_numpy(flat[4 * quads:])
     return out.reshape(a.shape)
+
+
+def _half_numpy(x: np.ndarray) -> np.ndarray:
+    return np.clip(np.where(np.isnan(x), np.float32(0.0), x), -HALF_MAX, HALF_MAX).astype("<f2")
 
 
 def decode(name: str, data: bytes, shape) -> np.ndarray:

@@ -191,6 +191,13 @@ def test_half_kernel_matches_numpy_bit_for_bit():
     assert x.size >= formats.HALF_KERNEL_MIN and x.size % 4 == 3  # the kernel path, with a remainder
     got = formats.to_half(x)
     np.testing.assert_array_equal(got.view(np.uint16), x.astype("<f2").view(np.uint16))
+    # out of range, in the kernel and in the numpy remainder: NaN -> 0, beyond ±65504 -> ±65504
+    bad = np.array([np.nan, np.inf, -np.inf, 1e6, -1e6, 65520.0, -np.nan], np.float32)
+    x[:bad.size], x[-3:] = bad, bad[:3]
+    want = x.astype(np.float64)
+    want[np.isnan(want)] = 0.0
+    want = np.clip(want, -65504.0, 65504.0).astype("<f2")
+    np.testing.assert_array_equal(formats.to_half(x).view(np.uint16), want.view(np.uint16))
 
 
 def test_float_paths_keep_finite_values_exactly():
