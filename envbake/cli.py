@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import sys
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -342,5 +344,27 @@ def preview_command(path, output, lut_file, exposure, size, columns, samples, ch
         click.echo(f"{result.path}: {result.kind} preview, {result.image.shape[1]}x{result.image.shape[0]}")
 
 
+def run() -> None:
+    """The `envbake` command: main(), then an exit that skips the interpreter's teardown. Every
+    output is written, synced and renamed by then; the teardown (PoCL's worker threads, hundreds
+    of MB of arrays) took 0.04 s of a 1 s bake."""
+    try:
+        main()
+    except SystemExit as exc:
+        code = exc.code
+    else:
+        code = 0
+    if code is not None and not isinstance(code, int):
+        click.echo(code, err=True)
+        code = 1
+    for thread in threading.enumerate():  # a device still opening (after a bad input) finishes first
+        if thread is not threading.main_thread() and not thread.daemon:
+            thread.join()
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code or 0)
+
+
 if __name__ == "__main__":
-    main()
+    run()
