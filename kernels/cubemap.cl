@@ -159,15 +159,18 @@ __kernel void resample_to_cube(__global const float4 *src, int w, int h, int m, 
     LANE_TAP(0) LANE_TAP(1) LANE_TAP(2) LANE_TAP(3) LANE_TAP(4) LANE_TAP(5) LANE_TAP(6) LANE_TAP(7) \
     wsum += wgt; }
 
-/* Lane L's strip of a side-face texel: sum over 4 rows (from r0) x 3 columns (cols) of the
- * separable weights wq x wx times the pixel, added to acc##L. */
+/* Lane L's strip of a side-face texel: its 4 rows (from r0) x 4 columns (cols) of pixels, each
+ * weighted wq x wx (the strip as a rectangle) + wd x wm (the first-order tilt of its top and bottom),
+ * added to acc##L. */
 #define LANE_STRIP(L) { \
     float4 strip = 0.0f; \
     for (int q = 0; q < 4; ++q) { \
         int r = r0.s##L + q; \
         r = (r < 0 ? 0 : (r > h - 1 ? h - 1 : r)) * w; \
-        strip += wq[q].s##L * (wx[0].s##L * img[r + cols[0].s##L] + wx[1].s##L * img[r + cols[1].s##L] \
-                               + wx[2].s##L * img[r + cols[2].s##L]); } \
+        float4 v0 = img[r + cols[0].s##L], v1 = img[r + cols[1].s##L], v2 = img[r + cols[2].s##L]; \
+        float4 v3 = img[r + cols[3].s##L]; \
+        strip += wq[q].s##L * (wx[0].s##L * v0 + wx[1].s##L * v1 + wx[2].s##L * v2 + wx[3].s##L * v3) \
+               + wd[q].s##L * (wm[0].s##L * v0 + wm[1].s##L * v1 + wm[2].s##L * v2 + wm[3].s##L * v3); } \
     acc##L += strip; }
 
 #define LANE_STORE(L) out[row + L] = (float4)(acc##L.xyz / wsum.s##L, 1.0f)
@@ -188,14 +191,32 @@ inline float8 hat_cdf8(float8 t)
     return 0.5f + t * (1.0f - 0.5f * abs8(t));
 }
 
+/* Integral of t max(0, 1 - |t|) from -1 to t. */
+inline float8 hat_moment8(float8 t)
+{
+    t = t < -1.0f ? -1.0f : (t > 1.0f ? 1.0f : t);
+    return t * t * (0.5f - abs8(t) * (1.0f / 3.0f)) - (1.0f / 6.0f);
+}
+
+/* The unit hat max(0, 1 - |t|). */
+inline float8 hat8(float8 t)
+{
+    t = abs8(t);
+    return t < 1.0f ? 1.0f - t : (float8)(0.0f);
+}
+
 /* The mean of the bilinear source over each texel's footprint, weighted by solid angle, three ways:
  *  - within POLAR_RHO2 of a pole (any lane): k x k exact direction lookups;
  *  - side faces, footprints under 2 pixels tall: u depends on sc alone, so the footprint is a
- *    parallelogram with vertical sides. It is cut into m vertical strips under a pixel wide, each
- *    integrated exactly as its centre's axis-aligned rectangle (3 columns x 4 rows of pixels, with
- *    weights from hat_cdf8): at 4096 x 2048 -> 1024² under half the time of 5 x 5 lookups, and
- *    closer to the exact integral (forest.exr at 256² from 1024 x 512: p99 0.66 % against 0.95 %;
- *    on the polar faces, strips along a slanted footprint need 4x as many for the lookups' error);
+ *    parallelogram with vertical sides, the image of [x0, x1] x [y0, y1] sheared by `slope`. Its
+ *    integral is exact in y and in x over each pixel's hat, and to first order in the shear:
+ *    pixel (r, c) weighs M0_c dH_r + M1_c dD_r, from the hat's integral and first moment across
+ *    the columns and its integral and value at the ends of the rows. One strip up to 2 pixels
+ *    wide (more beyond) reads 4 x 4 pixels per texel: at 4096 x 2048 -> 1024² 0.12 s for the
+ *    side faces against 0.33 s for 5 x 5 lookups, and closer to the exact integral (forest.exr at
+ *    256² from 1024 x 512, p99: 0.72 % against 0.95 %; two strips: 0.21 %, but 50 % slower). On
+ *    the polar faces a footprint's edges slant both ways: strips there need 3x as many to match
+ *    the lookups' error, and take longer;
  *  - elsewhere: k x k lookups along the texel centre's Jacobian (the map is close to affine there).
  * Global size (n / 8, n, 6), n a multiple of 8. */
 __kernel void resample_equirect8(__global const float4 *img, int w, int h, int n, int k,
@@ -247,33 +268,36 @@ __kernel void resample_equirect8(__global const float4 *img, int w, int h, int n
         float8 r2c = 1.0f + sc0 * sc0 + tc0 * tc0, gs = -3.0f * sc0 / r2c, gt = -3.0f * tc0 / r2c;
         float8 height = inv * abs8(jvy), width = inv * abs8(jux);
         if (face != 2 && face != 3 && max8(height) < 2.0f) {
-            int m = max(2, (int)max8(width) + 1);  /* strips, each under a pixel wide */
+            int m = (int)(0.5f * max8(width)) + 1;  /* strips, each under two pixels wide */
             width /= (float)m;
-            float8 inv_height = 1.0f / height, inv_width = 1.0f / width;
+            float8 inv_height = 1.0f / height, inv_width = 1.0f / width, slope = jvx / jux;
             /* pixel positions relative to the pixel under the centre: float32 keeps 1e-7 of a pixel
              * there, where absolute ones (up to w) would lose 1e-4 of each hat integral */
             int8 cx_i = convert_int8(cx + 16.0f) - 16, cy_i = convert_int8(cy + 16.0f) - 16;  /* floor */
             float8 cx_f = cx - convert_float8(cx_i), cy_f = cy - convert_float8(cy_i);
             for (int a = 0; a < m; ++a) {
                 float os = ((float)a + 0.5f) * (inv / (float)m) - 0.5f * inv;
-                float8 wstrip = 1.0f + gs * os;
+                float8 wstrip = 1.0f + gs * os, wrow = wstrip * inv_height;
                 float8 xc = cx_f + jux * os, yc = cy_f + jvx * os;
                 float8 x0 = xc - 0.5f * width, x1 = xc + 0.5f * width;
                 float8 y0 = yc - 0.5f * height, y1 = yc + 0.5f * height;
                 int8 c0 = convert_int8(x0 + 16.0f) - 16, r0 = convert_int8(y0 + 16.0f) - 16;  /* floor */
-                float8 wx[3], wq[4];
-                int8 cols[3];
-                for (int c = 0; c < 3; ++c) {
+                float8 wx[4], wm[4], wq[4], wd[4];
+                int8 cols[4];
+                for (int c = 0; c < 4; ++c) {
                     float8 centre = convert_float8(c0 + c);
-                    wx[c] = (hat_cdf8(x1 - centre) - hat_cdf8(x0 - centre)) * inv_width;
+                    float8 m0 = hat_cdf8(x1 - centre) - hat_cdf8(x0 - centre);
+                    wx[c] = m0 * inv_width;
+                    wm[c] = (hat_moment8(x1 - centre) - hat_moment8(x0 - centre) + (centre - xc) * m0) * inv_width;
                     int8 col = cx_i + c0 + c;
                     cols[c] = col < 0 ? col + w : (col >= w ? col - w : col);  /* wrap in u */
                 }
-                r0 += cy_i;
                 for (int q = 0; q < 4; ++q) {
-                    float8 centre = convert_float8(r0 - cy_i + q);
-                    wq[q] = (hat_cdf8(y1 - centre) - hat_cdf8(y0 - centre)) * inv_height * wstrip;
+                    float8 centre = convert_float8(r0 + q);
+                    wq[q] = (hat_cdf8(y1 - centre) - hat_cdf8(y0 - centre)) * wrow;
+                    wd[q] = slope * (hat8(y1 - centre) - hat8(y0 - centre)) * wrow;
                 }
+                r0 += cy_i;
                 LANE_STRIP(0) LANE_STRIP(1) LANE_STRIP(2) LANE_STRIP(3)
                 LANE_STRIP(4) LANE_STRIP(5) LANE_STRIP(6) LANE_STRIP(7)
                 wsum += wstrip;
