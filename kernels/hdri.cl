@@ -51,14 +51,18 @@ inline int4 total(int8 *n8, int3 *n3)
 
 /* Global size (runs per row, h); each work-item packs one run of a row and writes to counts the
  * (NaN, negative, +Inf, 0) it replaced, summed on the host (no atomics). src holds w x h RGB
- * pixels, half when half_src is 1, else float. */
-__kernel void pack_rgb(__global const void *src, int half_src, int w, float inf_value,
+ * pixels (as bytes), half when half_src is 1, else float. */
+__kernel void pack_rgb(__global const uchar *src, int half_src, int w, float inf_value,
                        __global float4 *dst, __global int4 *counts)
 {
     __global const half *src_h = (__global const half *)src;
     __global const float *src_f = (__global const float *)src;
-    int8 n8[3] = {0, 0, 0};
-    int3 n3[3] = {0, 0, 0};
+    int8 n8[3];
+    int3 n3[3];
+    for (int c = 0; c < 3; ++c) {
+        n8[c] = (int8)(0);
+        n3[c] = (int3)(0);
+    }
     size_t row = get_global_id(1) * (size_t)w;
     int x, x1;
     run_span(w, &x, &x1);
