@@ -5,7 +5,7 @@
 
 Each texel of level 0 is the solid-angle weighted mean of the bilinear source over its footprint:
 k × k lookups, with k chosen from the ratio of texel size to source pixel size, or on the side
-faces of an equirect source exact integrals over a few strips (kernels/cubemap.cl); each further
+faces of an equirect source a closed-form integral over the footprint (kernels/cubemap.cl); each further
 level is the solid-angle weighted mean of its 2 × 2 children, down to 1 × 1.
 """
 
