@@ -116,7 +116,7 @@ def _detect_layout(path, w: int, h: int) -> str:
                            "6:1 or 1:6 strip (or pass --layout)")
 
 
-PACK_RUNS = 64  # work-items per image row in the packing kernels (hdri.cl), each one contiguous run
+PACK_RUNS = 64  # work-items per image row in hdri.cl's pack_rgb, each one contiguous run
 
 
 def pack_rgba(rt, rgb: np.ndarray, inf_value: float) -> tuple[np.ndarray, tuple[int, int, int]]:
