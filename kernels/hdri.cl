@@ -5,7 +5,7 @@
 #define CLEAN(T, IT, v, n) { \
     IT is_nan = isnan(v), is_neg = (v) < (T)(0.0f), is_pinf = isinf(v) & ((v) > (T)(0.0f)); \
     n[0] -= is_nan; n[1] -= is_neg; n[2] -= is_pinf; \
-    v = select(select(v, (T)(0.0f), is_nan | is_neg), (T)(inf_value), is_pinf); }
+    v = is_pinf ? (T)(inf_value) : ((is_nan | is_neg) ? (T)(0.0f) : v); }
 
 /* Eight RGB pixels (24 values in a, b, c), cleaned, -> eight RGBA texels at dst. */
 inline void pack8(float8 a, float8 b, float8 c, float inf_value, int8 *n8, __global float4 *dst)
