@@ -35,8 +35,9 @@ Progress = Callable[[int, int], None]  # (done, total) in work units
 SUPERSAMPLE_DENSITY = 3.5
 DENSITY_FOOTPRINT = 1.3
 MAX_SUPERSAMPLE = 8  # lookups per texel side; beyond this, bake at twice the size and filter down
-# From this face size on, equirect sources take the float8 kernel (2x faster on a CPU); below it a
-# texel spans over 1.8 degrees, and the scalar kernel sends footprints too big for its tile to exact lookups.
+# From this face size on, equirect sources take the float8 kernel (eight texels per work-item, with
+# the side faces' closed-form strips); below it a texel spans over 1.8 degrees, and the scalar kernel
+# sends footprints too big for its tile to exact lookups.
 LANES_MIN_FACE = 64
 
 
