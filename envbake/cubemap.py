@@ -57,7 +57,10 @@ def cubemap(source, output, options: CubemapOptions = CUBEMAP_DEFAULTS,
     env = source if isinstance(source, Environment) else read_hdri(
         source, options.layout, inf_value=inf_value_for(options.format), device=options.device)
     n = options.face_size or env.face_size_hint
-    levels = bake(env, n, mips=options.mips, rotate=options.rotate, device=options.device, progress=progress)
+    # KTX2 and DDS store half texels as they are: level 0 can come from the kernel as half
+    half = options.format == "rgba16f" and containers.container_for(output, options.container) != "exr"
+    levels = bake(env, n, mips=options.mips, rotate=options.rotate, device=options.device, progress=progress,
+                  half=half)
     return write(env, levels, output, options)
 
 
@@ -80,8 +83,10 @@ def write(env: Environment, levels: list[np.ndarray], output, options: CubemapOp
 
 
 def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.0,
-         device: str | None = None, progress: Progress | None = None) -> list[np.ndarray]:
-    """Cube levels (6, n, n, 4) float32 of `env`: level 0 of size `face_size`, then the mip chain."""
+         device: str | None = None, progress: Progress | None = None, half: bool = False) -> list[np.ndarray]:
+    """Cube levels (6, n, n, 4) float32 of `env`: level 0 of size `face_size`, then the mip chain.
+    With `half`, level 0 comes back as float16, as a half format stores it (NaN -> 0, clamped to
+    +-65504); the mips are still made from its float32 texels."""
     rt = runtime.get(device)
     c, s = math.cos(math.radians(rotate)), math.sin(math.radians(rotate))
     # Bake level 0 at a size where k stays small, then filter down to the size asked for.
@@ -91,19 +96,35 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
     done = 0
     # Levels are host arrays the kernels write in place (no copies on a CPU device); `held` keeps
     # every array a queued kernel may still touch alive until the last read-back.
-    level = np.empty((6, n, n, 4), np.float32)
-    out, held = rt.wrap(level, writable=True), [level]
     # m = 0 tells the kernel the source is the equirect image; else it is a cube of face size m.
     image = np.ascontiguousarray(env.equirect if env.equirect is not None else env.faces)
     h, w = image.shape[:2] if env.equirect is not None else (0, 0)
     m = 0 if env.equirect is not None else image.shape[1]
-    if m == 0 and n >= LANES_MIN_FACE:  # eight texels of a row per work-item, in float8 lanes
-        rt.run("resample_equirect8", (n // 8, n, 6), rt.wrap(image), np.int32(w), np.int32(h), np.int32(n),
-               np.int32(k), np.float32(c), np.float32(s), out, local_size=(min(8, n // 8), 8, 1))
+    levels = []
+    if m == 0 and n >= LANES_MIN_FACE:
+        # eight texels of a row per work-item, in float8 lanes, two rows at a time with their level 1
+        half = half and n == face_size
+        level = np.empty((6, n, n, 4), np.float16 if half else np.float32)
+        with_level1 = n > face_size or count > 1
+        level1 = np.empty((6, n // 2, n // 2, 4) if with_level1 else (4,), np.float32)
+        out, out1 = rt.wrap(level, writable=True), rt.wrap(level1, writable=True)
+        held = [level, level1]
+        rt.run("resample_equirect8", (n // 8, n // 2, 6), rt.wrap(image), np.int32(w), np.int32(h), np.int32(n),
+               np.int32(k), np.float32(c), np.float32(s), out, np.int32(half), out1, np.int32(with_level1),
+               local_size=(min(8, n // 8), 8, 1))
+        if n == face_size:
+            levels.append(rt.to_host(out, out=level))
+        done += 1
+        if progress:
+            progress(done, total)
+        if len(levels) == count:
+            return levels
+        level, out, n = level1, out1, n // 2
     else:
+        level = np.empty((6, n, n, 4), np.float32)
+        out, held = rt.wrap(level, writable=True), [level]
         rt.run("resample_to_cube", (n, n, 6), rt.wrap(image), np.int32(w), np.int32(h), np.int32(m),
                np.int32(n), np.int32(k), np.float32(c), np.float32(s), out, local_size=runtime.face_tile(n))
-    levels = []
     while True:
         if n <= face_size:
             levels.append(rt.to_host(out, out=level))
@@ -113,10 +134,11 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
         if len(levels) == count:
             return levels
         level = np.empty((6, n // 2, n // 2, 4), np.float32)
-        half = rt.wrap(level, writable=True)
+        half_level = rt.wrap(level, writable=True)
         held.append(level)
-        rt.run("cube_downsample", (n // 2, n // 2, 1), out, np.int32(n), half, local_size=runtime.face_tile(n // 2))
-        out, n = half, n // 2
+        rt.run("cube_downsample", (n // 2, n // 2, 1), out, np.int32(n), half_level,
+               local_size=runtime.face_tile(n // 2))
+        out, n = half_level, n // 2
 
 
 def _supersampling(env: Environment, face_size: int) -> tuple[int, int]:

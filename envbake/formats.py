@@ -1,7 +1,8 @@
 """formats: texel formats by their command-line names, with their Vulkan/DXGI numbers and encoders.
 
 `encode(name, array)` turns float32 texels (channels last) into the format's bytes, little-endian,
-rounding to nearest and clamping to the format's finite range (never Inf, never above its maximum).
+rounding to nearest and clamping to the format's finite range (never Inf, never above its maximum);
+a half format also takes float16 texels that are already encoded that way (to_half's output).
 `decode(name, data, shape)` is the inverse, for readers and tests.
 """
 
@@ -46,11 +47,13 @@ FORMATS = {f.name: f for f in [
 def encode(name: str, array: np.ndarray) -> memoryview:
     """float32 texels (..., channels) → the format's bytes (a memoryview over them, not a copy)."""
     fmt = FORMATS[name]
-    a = np.asarray(array, dtype=np.float32)
-    if a.shape[-1] != fmt.channels:
-        raise ValueError(f"{name} needs {fmt.channels} channels, got {a.shape[-1]}")
+    if array.shape[-1] != fmt.channels:
+        raise ValueError(f"{name} needs {fmt.channels} channels, got {array.shape[-1]}")
     if name in ("rgba16f", "rg16f", "r16f"):
-        return _bytes(to_half(a))
+        if array.dtype == np.float16:  # already encoded, by to_half or a kernel that does the same
+            return _bytes(array.astype("<f2", copy=False))
+        return _bytes(to_half(np.asarray(array, dtype=np.float32)))
+    a = np.asarray(array, dtype=np.float32)
     # A NaN or Inf must never reach a file: NaN -> 0, ±Inf -> ± the format's largest finite value.
     # Two reductions find the common case (all finite, NaN propagates into both) without a pass per rule.
     lo, hi = (float(a.min()), float(a.max())) if a.size else (0.0, 0.0)

@@ -1,6 +1,7 @@
 """texture: the in-memory texture every stage returns and every container writer takes.
 
-Levels are float32 numpy arrays, level 0 first, channels last:
+Levels are float32 numpy arrays (or, for the half formats, float16 ones already encoded as
+formats.to_half does), level 0 first, channels last:
   2d   (height, width, C)
   cube (6, N, N, C), faces +X, -X, +Y, -Y, +Z, -Z, row 0 first in memory (see envbake.cube)
   3d   (depth, height, width, C), x fastest in memory, then y, then z

@@ -173,7 +173,7 @@ __kernel void resample_to_cube(__global const float4 *src, int w, int h, int m, 
                + wd[q].s##L * (wm[0].s##L * v0 + wm[1].s##L * v1 + wm[2].s##L * v2 + wm[3].s##L * v3); } \
     acc##L += strip; }
 
-#define LANE_STORE(L) out[row + L] = (float4)(acc##L.xyz / wsum.s##L, 1.0f)
+#define LANE_STORE(L) mean[L] = (float4)(acc##L.xyz / wsum.s##L, 1.0f)
 
 /* The largest of eight lanes. */
 inline float max8(float8 v)
@@ -218,15 +218,13 @@ inline float8 hat8(float8 t)
  *    the polar faces a footprint's edges slant both ways: strips there need 3x as many to match
  *    the lookups' error, and take longer;
  *  - elsewhere: k x k lookups along the texel centre's Jacobian (the map is close to affine there).
- * Global size (n / 8, n, 6), n a multiple of 8. */
-__kernel void resample_equirect8(__global const float4 *img, int w, int h, int n, int k,
-                                 float cos_r, float sin_r, __global float4 *out)
+ * Row j of a face, texels i0..i0 + 7, into mean[0..7]. */
+inline void resample_row8(__global const float4 *img, int w, int h, int n, int k, float cos_r, float sin_r,
+                          int face, int i0, int j, float4 *mean)
 {
-    int i0 = 8 * get_global_id(0), j = get_global_id(1), face = get_global_id(2);
     float inv = 2.0f / (float)n;
     float8 sc0 = ((float8)(0.0f, 1.0f, 2.0f, 3.0f, 4.0f, 5.0f, 6.0f, 7.0f) + ((float)i0 + 0.5f)) * inv - 1.0f;
     float tc0 = ((float)j + 0.5f) * inv - 1.0f;
-    int row = (face * n + j) * n + i0;
     /* face_dir is linear in (sc, tc): p = f0 + sc es + tc et, and es, et are d(p)/d(sc), d(p)/d(tc) */
     float3 f0 = rotate_y(face_dir(face, 0.0f, 0.0f), cos_r, -sin_r);
     float3 es = rotate_y(face_dir(face, 1.0f, 0.0f), cos_r, -sin_r) - f0;
@@ -328,6 +326,48 @@ inline float texel_weight(int n, int i, int j)
         return texel_solid_angle(n, i, j);
     float inv = 2.0f / (float)n;
     return face_jacobian(((float)i + 0.5f) * inv - 1.0f, ((float)j + 0.5f) * inv - 1.0f);
+}
+
+/* float32 -> the rgba16f bits a file gets: NaN -> 0, clamped to +-65504, round to nearest even
+ * (as formats.cl's float_to_half). */
+inline void store_half(float4 v, size_t i, __global half *dst)
+{
+    v = isnan(v) ? (float4)(0.0f) : v;
+    v = v < -65504.0f ? (float4)(-65504.0f) : (v > 65504.0f ? (float4)(65504.0f) : v);
+    vstore_half4_rte(v, i, dst);
+}
+
+/* Rows 2 j2 and 2 j2 + 1, texels i0..i0 + 7, of level 0 (float4, or with level0_half the rgba16f
+ * bits), and with mip1 != 0 their four texels of level 1, as cube_downsample makes them: the
+ * level 0 of a full-size half file is never held in float32 (100 MB at 1024², and a pass to
+ * convert it). Global size (n / 8, n / 2, 6), n a multiple of 8. */
+__kernel void resample_equirect8(__global const float4 *img, int w, int h, int n, int k,
+                                 float cos_r, float sin_r, __global float4 *out, int level0_half,
+                                 __global float4 *level1, int mip1)
+{
+    int i0 = 8 * get_global_id(0), j2 = get_global_id(1), face = get_global_id(2);
+    float4 mean[2][8];
+    for (int r = 0; r < 2; ++r) {
+        resample_row8(img, w, h, n, k, cos_r, sin_r, face, i0, 2 * j2 + r, mean[r]);
+        size_t row = ((size_t)face * n + 2 * j2 + r) * n + i0;
+        for (int l = 0; l < 8; ++l) {
+            if (level0_half)
+                store_half(mean[r][l], row + l, (__global half *)out);
+            else
+                out[row + l] = mean[r][l];
+        }
+    }
+    if (mip1) {
+        int half_n = n >> 1;
+        for (int q = 0; q < 4; ++q) {
+            int i = (i0 >> 1) + q;
+            float w00 = texel_weight(n, 2 * i, 2 * j2), w10 = texel_weight(n, 2 * i + 1, 2 * j2);
+            float w01 = texel_weight(n, 2 * i, 2 * j2 + 1), w11 = texel_weight(n, 2 * i + 1, 2 * j2 + 1);
+            float wsum = w00 + w10 + w01 + w11;
+            level1[((size_t)face * half_n + j2) * half_n + i] =
+                (w00 * mean[0][2 * q] + w10 * mean[0][2 * q + 1] + w01 * mean[1][2 * q] + w11 * mean[1][2 * q + 1]) / wsum;
+        }
+    }
 }
 
 /* Next mip level: each texel is the solid-angle weighted mean of its 2 x 2 children, so the

@@ -250,3 +250,29 @@ def test_float8_kernel_has_no_seam():
     b = cubemap.bake(hdri.Environment("b", "", 256, 128, "equirect", equirect=turned), 64, mips=False,
                      rotate=180.0)[0]
     np.testing.assert_allclose(b, a, rtol=2e-3)
+
+
+@pytest.mark.parametrize("n", [64, 128])
+def test_float8_kernel_level0_half_and_level1(n):
+    """resample_equirect8 writes level 0 as the bits formats.to_half gives its float32 texels (over
+    65504 clamped, never Inf) and makes level 1 itself: each texel the solid-angle weighted mean
+    of its four children, which cube_downsample from the float32 level 0 must reproduce."""
+    from envbake import formats, runtime
+
+    img = _textured_sky(4 * n)
+    img[:40, :, :3] *= 1e4  # a sky over the half range near the +Y pole
+    env = hdri.Environment("synthetic", "", 4 * n, 2 * n, "equirect", equirect=img)
+    floats = cubemap.bake(env, n)
+    halves = cubemap.bake(env, n, half=True)
+    assert halves[0].dtype == np.float16 and floats[0].dtype == np.float32
+    assert floats[0].max() > formats.HALF_MAX and np.isfinite(halves[0]).all()
+    np.testing.assert_array_equal(halves[0].view(np.uint16), formats.to_half(floats[0]).view(np.uint16))
+    assert len(halves) == len(floats) == int(np.log2(n)) + 1
+    for a, b in zip(halves[1:], floats[1:]):
+        np.testing.assert_array_equal(a, b)
+    rt = runtime.get()
+    level1 = rt.empty(6 * (n // 2) ** 2 * 16)
+    rt.run("cube_downsample", (n // 2, n // 2, 1), rt.to_device(floats[0]), np.int32(n), level1)
+    np.testing.assert_allclose(floats[1], rt.to_host(level1, (6, n // 2, n // 2, 4)), rtol=1e-6)
+    # and a bake at twice the size, filtered down, also goes through the kernel's level 1
+    assert len(cubemap.bake(env, n // 2, mips=False)) == 1
