@@ -61,6 +61,8 @@ def cubemap(source, output, options: CubemapOptions = CUBEMAP_DEFAULTS,
     half = options.format == "rgba16f" and containers.container_for(output, options.container) != "exr"
     levels = bake(env, n, mips=options.mips, rotate=options.rotate, device=options.device, progress=progress,
                   half=half)
+    if env is not source:  # read here: its pixels go back to the system before the file's pages are filled
+        env.equirect = env.faces = None
     return write(env, levels, output, options)
 
 
