@@ -45,7 +45,7 @@ LANES_MIN_FACE = 64
 class CubemapResult:
     path: Path
     texture: Texture
-    source: Environment
+    source: Environment  # read by cubemap(): its pixels are dropped once baked
     manifest: dict = field(default_factory=dict)
 
 
