@@ -107,6 +107,9 @@ def _quiet(quiet: bool):
 @quiet_option
 def cubemap(source, output, face_size, fmt, no_mips, rotate, layout, container, zstd, device, quiet):
     """Equirect (or cross/strip) HDRI → cube map with a mip chain."""
+    from .hdri import read_early
+
+    read_early(source)  # first: the decode overlaps the imports below
     from .cubemap import CubemapOptions, cubemap as bake_cubemap
 
     _quiet(quiet)
@@ -205,6 +208,9 @@ def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_co
 def prefilter(source, output_dir, ndf, face_size, levels, method, samples, fmt, container, rotate, no_irradiance,
               skybox, layout, zstd, device, quiet):
     """HDRI → split-sum IBL: prefiltered specular cube, irradiance cube, SH9 (DIR/manifest.json)."""
+    from .hdri import read_early
+
+    read_early(source)  # first: the decode overlaps the imports below
     from .prefilter import PrefilterOptions, prefilter as bake_prefilter
 
     _quiet(quiet)

@@ -9,18 +9,26 @@ Cross and strip faces are GL cube faces as stored (envbake.cube); the horizontal
   -X  +Z  +X  -Z
       -Y
 the vertical cross has +Y / -X +Z +X / -Y / -Z, with -Z turned 180 degrees; strips run +X -X +Y -Y +Z -Z.
+
+`read_early(path)` starts the decode on a thread before the caller's heavy imports; numpy loads
+only when this module reads, so that the command line can start it first.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
+import math
+import threading
 from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from .errors import InputError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 log = logging.getLogger("envbake")
 
@@ -45,7 +53,7 @@ class Environment:
     def face_size_hint(self) -> int:
         """Default cube face size: width / 4 (equirect) or the face size, as a power of two."""
         n = self.width / 4 if self.layout == "equirect" else self.faces.shape[1]
-        return max(1, 1 << int(round(np.log2(max(n, 1)))))
+        return max(1, 1 << int(round(math.log2(max(n, 1)))))
 
 
 def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0,
@@ -57,6 +65,7 @@ def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0,
     from . import runtime
 
     path = Path(path)
+    early = _early.pop(str(path), None)  # a decode read_early started, taken whatever happens next
     if not path.exists():
         raise InputError(path, "no such file")
     if path.is_dir():
@@ -80,9 +89,8 @@ def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0,
             raise InputError(path, f"has {nch} channel{'s' if nch != 1 else ''}; an environment needs RGB "
                                    "(a single-channel image is not an HDRI)")
         basetype = str(spec.format).lower()
-        # half files stay half until the packing kernel: half the memory to fill and copy
-        pixels = inp.read_image(0, 0, 0, 3, "half" if basetype == "half" else "float")
-        err = inp.geterror()
+        decoded = _take_early(early)
+        pixels, err = decoded if decoded is not None else _decode(inp)
     finally:
         inp.close()
     if pixels is None or err or pixels.shape[:2] != (h, w):
@@ -92,6 +100,8 @@ def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0,
         raise InputError(path, f"unknown layout '{layout}' (choose from {', '.join(LAYOUTS)})")
     pixels = pixels.reshape(h, w, 3)
     if basetype in ("uint8", "int8", "uint16", "int16"):
+        import numpy as np
+
         log.warning("%s: %s image is not HDR; decoding sRGB to linear", path, basetype)
         colorspace = spec.get_string_attribute("oiio:ColorSpace", "").lower()
         if "linear" not in colorspace:
@@ -108,6 +118,51 @@ def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0,
     return env
 
 
+def _decode(inp) -> tuple:
+    """(pixels, OpenImageIO's error text) of an open image's first three channels: half for half
+    files (they stay half until the packing kernel: half the memory to fill and copy), else float."""
+    pixels = inp.read_image(0, 0, 0, 3, "half" if str(inp.spec().format).lower() == "half" else "float")
+    return pixels, inp.geterror()
+
+
+_early: dict[str, tuple[threading.Thread, list]] = {}  # path -> (the thread decoding it, what it got)
+
+
+def read_early(path) -> None:
+    """Start decoding `path` on a thread, for read_hdri(path) to take. OpenImageIO lets go of the
+    GIL while it decodes, so the decode overlaps the imports and set-up that follow: 0.05 s of a
+    1 s cube-map bake. Any problem is left for read_hdri to find and report."""
+    key = str(path)
+    if key in _early:
+        return
+    got = []
+
+    def work():
+        import OpenImageIO as oiio
+
+        with contextlib.suppress(Exception):
+            inp = oiio.ImageInput.open(key)
+            if inp is not None:
+                try:
+                    if inp.spec().nchannels >= 3:
+                        got.append(_decode(inp))
+                finally:
+                    inp.close()
+
+    # not a daemon: an early exit (a bad option) waits for OpenEXR instead of killing it mid-call
+    thread = threading.Thread(target=work, name="envbake-read")
+    _early[key] = (thread, got)
+    thread.start()
+
+
+def _take_early(job) -> tuple | None:
+    if job is None:
+        return None
+    thread, got = job
+    thread.join()
+    return got[0] if got else None
+
+
 def _detect_layout(path, w: int, h: int) -> str:
     for (a, b), name in _ASPECTS.items():
         if w * b == h * a:
@@ -122,6 +177,8 @@ PACK_RUNS = 64  # work-items per image row in hdri.cl's pack_rgb, each one conti
 def pack_rgba(rt, rgb: np.ndarray, inf_value: float) -> tuple[np.ndarray, tuple[int, int, int]]:
     """(h, w, 3) half or float RGB → (h, w, 4) float32 RGBA with alpha 1, NaN and negatives (with
     -Inf) → 0, +Inf → `inf_value`; also the counts (NaN, negative, +Inf) it replaced."""
+    import numpy as np
+
     h, w = rgb.shape[:2]
     half_src = rgb.dtype == np.float16
     src = np.ascontiguousarray(rgb, np.float16 if half_src else np.float32)
@@ -149,6 +206,8 @@ def _tiles(layout: str):
 
 
 def _unfold(rgba: np.ndarray, layout: str, path) -> np.ndarray:
+    import numpy as np
+
     h, w = rgba.shape[:2]
     grid, tiles = _tiles(layout)
     n = w // grid[0]
@@ -163,6 +222,8 @@ def _unfold(rgba: np.ndarray, layout: str, path) -> np.ndarray:
 
 def fold(faces: np.ndarray, layout: str) -> np.ndarray:
     """The inverse of reading: lay cube faces (6, N, N, C) out as a cross or strip image."""
+    import numpy as np
+
     n, c = faces.shape[1], faces.shape[3]
     grid, tiles = _tiles(layout)
     out = np.zeros((grid[1] * n, grid[0] * n, c), faces.dtype)

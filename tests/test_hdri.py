@@ -1,4 +1,5 @@
-"""hdri.pack_rgba (the read's packing kernel) against a numpy reference of the same rules."""
+"""hdri.pack_rgba (the read's packing kernel) against a numpy reference of the same rules, and
+hdri.read_early: the same Environment, and the same errors, as reading without it."""
 
 import numpy as np
 import pytest
@@ -39,3 +40,39 @@ def test_clean_image_counts_nothing():
     assert counts == (0, 0, 0)
     np.testing.assert_array_equal(rgba[..., :3], rgb.astype(np.float32))
     assert (rgba[..., 3] == 1.0).all()
+
+
+@pytest.mark.parametrize("name, fmt", [("sky.exr", "half"), ("sky.exr", "float"), ("sky.hdr", "float")])
+def test_read_early_gives_what_read_hdri_reads(tmp_path, name, fmt):
+    from .test_cubemap import direction_coded, write_image
+
+    img = direction_coded(128)
+    img[3, 5, 1] = -2.0  # one value to clean, as the bake's read would
+    path = write_image(tmp_path / name, img, fmt)
+    plain = hdri.read_hdri(path)
+    hdri.read_early(path)
+    early = hdri.read_hdri(path)
+    assert early.sha256 == plain.sha256 and early.layout == plain.layout
+    np.testing.assert_array_equal(early.equirect, plain.equirect)
+    assert not hdri._early  # taken, nothing left behind
+
+
+@pytest.mark.parametrize("case", ["missing", "truncated", "single_channel"])
+def test_read_early_leaves_errors_to_read_hdri(tmp_path, case):
+    from envbake.errors import InputError
+
+    from .conftest import SAMPLE_HDRI
+    from .test_cubemap import write_image
+
+    path = tmp_path / f"{case}.exr"
+    if case == "truncated":
+        path.write_bytes(SAMPLE_HDRI.read_bytes()[:20000])
+    elif case == "single_channel":
+        write_image(path, np.ones((64, 128, 1), np.float32))
+    with pytest.raises(InputError) as plain:
+        hdri.read_hdri(path)
+    hdri.read_early(path)
+    with pytest.raises(InputError) as early:
+        hdri.read_hdri(path)
+    assert str(early.value) == str(plain.value)
+    assert not hdri._early
