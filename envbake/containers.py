@@ -35,13 +35,16 @@ def container_for(path, container: str | None = None) -> str:
 
 
 def write(path, texture: Texture, container: str | None = None, zstd: int | None = None,
-          manifest: dict | None = None) -> Path:
-    """Write `texture` to `path` in its container and, with `manifest`, `path`.json beside it."""
+          manifest: dict | None = None, file=None) -> Path:
+    """Write `texture` to `path` in its container and, with `manifest`, `path`.json beside it.
+    `file`: a fileio.StreamedFile for `path` already holding some of a KTX2 file's texels."""
     path = Path(path)
     kind = container_for(path, container)
+    if file is not None and kind != "ktx2":
+        raise ValueError(f"only KTX2 files are written in pieces, not {kind}")
     if kind == "ktx2":
         from . import ktx2
-        ktx2.write(path, texture, zstd_level=zstd)
+        ktx2.write(path, texture, zstd_level=zstd, file=file)
     elif kind == "dds":
         from . import dds
         dds.write(path, texture)

@@ -6,7 +6,9 @@
 Each texel of level 0 is the solid-angle weighted mean of the bilinear source over its footprint:
 k × k lookups, with k chosen from the ratio of texel size to source pixel size, or on the side
 faces of an equirect source a closed-form integral over the footprint (kernels/cubemap.cl); each further
-level is the solid-angle weighted mean of its 2 × 2 children, down to 1 × 1.
+level is the solid-angle weighted mean of its 2 × 2 children, down to 1 × 1. An uncompressed KTX2
+output takes level 0 a face at a time as the device finishes it (fileio.StreamedFile), so its sync
+to disk overlaps the bake.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ from typing import Callable
 
 import numpy as np
 
-from . import containers, runtime
+from . import containers, formats, ktx2, runtime
+from .fileio import StreamedFile
 from .formats import FORMATS
 from .hdri import Environment, read_hdri
 from .options import CUBEMAP_DEFAULTS, CubemapOptions, check_cubemap as check_options
@@ -57,19 +60,41 @@ def cubemap(source, output, options: CubemapOptions = CUBEMAP_DEFAULTS,
     env = source if isinstance(source, Environment) else read_hdri(
         source, options.layout, inf_value=inf_value_for(options.format), device=options.device)
     n = options.face_size or env.face_size_hint
+    container = containers.container_for(output, options.container)
     # KTX2 and DDS store half texels as they are: level 0 can come from the kernel as half
-    half = options.format == "rgba16f" and containers.container_for(output, options.container) != "exr"
-    levels = bake(env, n, mips=options.mips, rotate=options.rotate, device=options.device, progress=progress,
-                  half=half)
+    half = options.format == "rgba16f" and container != "exr"
+    bake_options = dict(mips=options.mips, rotate=options.rotate, device=options.device, progress=progress,
+                        half=half)
+    if not (container == "ktx2" and options.zstd is None and half):
+        levels = bake(env, n, **bake_options)
+        _drop_pixels(env, source)
+        return write(env, levels, output, options)
+    # An uncompressed KTX2 file takes level 0's faces as the device finishes them, each synced to
+    # disk while the next bakes: 0.06 s of a 1 s bake at 1024², where the sync would follow it.
+    count = int(math.log2(n)) + 1 if options.mips else 1
+    shapes = Texture("cube", [np.broadcast_to(np.float16(0), (6, n >> i, n >> i, 4)) for i in range(count)],
+                     options.format)
+    level0 = ktx2.level_offsets(shapes)[0]
+    with StreamedFile(output) as file:
+        def put_face(face: int, texels: np.ndarray):
+            data = formats.encode(options.format, texels)
+            file.put(level0 + face * data.nbytes, data)
+
+        levels = bake(env, n, on_face=put_face, **bake_options)
+        _drop_pixels(env, source)
+        return write(env, levels, output, options, file=file)
+
+
+def _drop_pixels(env: Environment, source) -> None:
     if env is not source:  # read here: its pixels go back to the system before the file's pages are filled
         env.equirect = env.faces = None
-    return write(env, levels, output, options)
 
 
-def write(env: Environment, levels: list[np.ndarray], output, options: CubemapOptions = CUBEMAP_DEFAULTS
-          ) -> CubemapResult:
+def write(env: Environment, levels: list[np.ndarray], output, options: CubemapOptions = CUBEMAP_DEFAULTS,
+          file: StreamedFile | None = None) -> CubemapResult:
     """Write baked cube `levels` of `env` to `output` (plus `output`.json); what cubemap() does
-    after baking, for stages that already hold the chain (prefilter's skybox)."""
+    after baking, for stages that already hold the chain (prefilter's skybox). `file`: the KTX2
+    output already holding level 0 (see containers.write)."""
     texture = Texture("cube", [to_format_channels(lv, options.format) for lv in levels], options.format)
     path = Path(output)
     manifest = {
@@ -80,15 +105,18 @@ def write(env: Environment, levels: list[np.ndarray], output, options: CubemapOp
         "levels": [{"level": i, "size": int(lv.shape[1])} for i, lv in enumerate(levels)],
         "rotate_degrees": options.rotate,
     }
-    containers.write(path, texture, container=options.container, zstd=options.zstd, manifest=manifest)
+    containers.write(path, texture, container=options.container, zstd=options.zstd, manifest=manifest, file=file)
     return CubemapResult(path, texture, env, manifest)
 
 
 def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.0,
-         device: str | None = None, progress: Progress | None = None, half: bool = False) -> list[np.ndarray]:
+         device: str | None = None, progress: Progress | None = None, half: bool = False,
+         on_face: Callable[[int, np.ndarray], None] | None = None) -> list[np.ndarray]:
     """Cube levels (6, n, n, 4) float32 of `env`: level 0 of size `face_size`, then the mip chain.
     With `half`, level 0 comes back as float16, as a half format stores it (NaN -> 0, clamped to
-    +-65504); the mips are still made from its float32 texels."""
+    +-65504); the mips are still made from its float32 texels. `on_face(face, texels)` is called
+    with each face of level 0, in order, as soon as the device has it (to write it out while the
+    rest bakes)."""
     rt = runtime.get(device)
     c, s = math.cos(math.radians(rotate)), math.sin(math.radians(rotate))
     # Bake level 0 at a size where k stays small, then filter down to the size asked for.
@@ -102,20 +130,31 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
     image = np.ascontiguousarray(env.equirect if env.equirect is not None else env.faces)
     h, w = image.shape[:2] if env.equirect is not None else (0, 0)
     m = 0 if env.equirect is not None else image.shape[1]
-    levels = []
+    levels, held = [], [image]
     if m == 0 and n >= LANES_MIN_FACE:
         # eight texels of a row per work-item, in float8 lanes, two rows at a time with their level 1
-        half = half and n == face_size
-        level = np.empty((6, n, n, 4), np.float16 if half else np.float32)
-        with_level1 = n > face_size or count > 1
-        level1 = np.empty((6, n // 2, n // 2, 4) if with_level1 else (4,), np.float32)
-        out, out1 = rt.wrap(level, writable=True), rt.wrap(level1, writable=True)
-        held = [level, level1]
-        rt.run("resample_equirect8", (n // 8, n // 2, 6), rt.wrap(image), np.int32(w), np.int32(h), np.int32(n),
-               np.int32(k), np.float32(c), np.float32(s), out, np.int32(half), out1, np.int32(with_level1),
-               local_size=(min(8, n // 8), 8, 1))
-        if n == face_size:
+        top = n == face_size
+        level = np.empty((6, n, n, 4), np.float16 if half and top else np.float32)
+        level1 = np.empty((6, n // 2, n // 2, 4) if count > 1 or not top else (4,), np.float32)
+        out, out1, src = rt.wrap(level, writable=True), rt.wrap(level1, writable=True), rt.wrap(image)
+        held += [level, level1]
+        reads = []
+        for face in range(6):  # a launch a face, each read back before the next bakes
+            rt.run("resample_equirect8", (n // 8, n // 2, 1), src, np.int32(w), np.int32(h), np.int32(n),
+                   np.int32(k), np.float32(c), np.float32(s), out, np.int32(level.dtype == np.float16), out1,
+                   np.int32(level1.ndim == 4), np.int32(face), local_size=(min(8, n // 8), 8, 1))
+            if top and on_face:
+                reads.append(rt.read(out, level[face], offset=face * level[face].nbytes))
+        try:
+            for face, read in enumerate(reads):
+                read.wait()
+                on_face(face, level[face])
+        except BaseException:
+            rt.finish()  # the faces still queued write into `held`: let them land before it goes
+            raise
+        if top:
             levels.append(rt.to_host(out, out=level))
+            on_face = None  # told
         done += 1
         if progress:
             progress(done, total)
@@ -124,23 +163,27 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
         level, out, n = level1, out1, n // 2
     else:
         level = np.empty((6, n, n, 4), np.float32)
-        out, held = rt.wrap(level, writable=True), [level]
+        out = rt.wrap(level, writable=True)
+        held.append(level)
         rt.run("resample_to_cube", (n, n, 6), rt.wrap(image), np.int32(w), np.int32(h), np.int32(m),
                np.int32(n), np.int32(k), np.float32(c), np.float32(s), out, local_size=runtime.face_tile(n))
     while True:
         if n <= face_size:
             levels.append(rt.to_host(out, out=level))
+            if on_face and len(levels) == 1:
+                for face in range(6):
+                    on_face(face, levels[0][face])
         done += 1
         if progress:
             progress(done, total)
         if len(levels) == count:
             return levels
         level = np.empty((6, n // 2, n // 2, 4), np.float32)
-        half_level = rt.wrap(level, writable=True)
+        next_out = rt.wrap(level, writable=True)
         held.append(level)
-        rt.run("cube_downsample", (n // 2, n // 2, 1), out, np.int32(n), half_level,
+        rt.run("cube_downsample", (n // 2, n // 2, 1), out, np.int32(n), next_out,
                local_size=runtime.face_tile(n // 2))
-        out, n = half_level, n // 2
+        out, n = next_out, n // 2
 
 
 def _supersampling(env: Environment, face_size: int) -> tuple[int, int]:

@@ -9,6 +9,7 @@ the faces of a cube level are contiguous, +X -X +Y -Y +Z -Z. Same texture → sa
 
     from envbake import ktx2
     ktx2.write("out/sky.ktx2", texture, zstd_level=19)
+    ktx2.level_offsets(texture)            # where each level's texels go (to write some early)
     info = ktx2.read("out/sky.ktx2")      # dict, see envbake.containers.read
     info["levels"][0].shape                # (6, N, N, 4) for a cube
 
@@ -31,7 +32,7 @@ import numpy as np
 from . import __version__
 from . import formats as texels
 from .errors import InputError
-from .fileio import write_bytes
+from .fileio import StreamedFile, write_bytes
 from .formats import FORMATS
 from .texture import Texture
 
@@ -69,16 +70,12 @@ def _file_parts(texture: Texture, zstd_level: int | None) -> list:
     kvd_offset = dfd_offset + len(dfd)
     end = kvd_offset + len(kvd)
 
-    # Mip level array: smallest level first, each aligned (only required without supercompression).
-    align = math.lcm(fmt.bytes_per_texel, 4) if scheme == 0 else 1
-    offsets = [0] * level_count
+    offsets = _level_offsets(end, [len(d) for d in level_data], _alignment(fmt) if scheme == 0 else 1)
     body, position = [], end
     for i in reversed(range(level_count)):
-        pad = -position % align
-        body.append(b"\0" * pad)
-        offsets[i] = position + pad
+        body.append(b"\0" * (offsets[i] - position))
         body.append(level_data[i])
-        position += pad + len(level_data[i])
+        position = offsets[i] + len(level_data[i])
 
     header = struct.pack("<12s9I4I2Q", KTX2_IDENTIFIER, fmt.vk_format, _type_size(texture.format),
                          layout.width, layout.height, layout.depth, 0, texture.faces, level_count, scheme,
@@ -88,9 +85,45 @@ def _file_parts(texture: Texture, zstd_level: int | None) -> list:
     return [header + index + dfd + kvd] + body
 
 
-def write(path, texture: Texture, zstd_level: int | None = None) -> Path:
-    """Write `texture` to `path` as KTX 2.0 (atomically: temp file beside it, then rename)."""
-    return write_bytes(path, _file_parts(texture, zstd_level))
+def _alignment(fmt) -> int:
+    return math.lcm(fmt.bytes_per_texel, 4)
+
+
+def _level_offsets(start: int, sizes: list[int], align: int) -> list[int]:
+    """Where each level goes: the mip level array from `start`, smallest level first, each at a
+    multiple of `align` (only required without supercompression)."""
+    offsets, position = [0] * len(sizes), start
+    for i in reversed(range(len(sizes))):
+        offsets[i] = position + -position % align
+        position = offsets[i] + sizes[i]
+    return offsets
+
+
+def level_offsets(texture: Texture) -> list[int]:
+    """Where write() puts each level of `texture` (without supercompression). Only the levels'
+    shapes are read, so placeholders (np.broadcast_to) give the offsets before the texels exist."""
+    fmt = FORMATS[texture.format]
+    _Layout.of(texture)
+    head = 80 + 24 * len(texture.levels) + len(_dfd_bytes(texture.format)) + \
+        len(_kvd_bytes(_key_values(texture, None)))
+    sizes = [level.size // fmt.channels * fmt.bytes_per_texel for level in texture.levels]
+    return _level_offsets(head, sizes, _alignment(fmt))
+
+
+def write(path, texture: Texture, zstd_level: int | None = None, file: StreamedFile | None = None) -> Path:
+    """Write `texture` to `path` as KTX 2.0 (atomically: temp file beside it, then rename). With
+    `file`, a StreamedFile for `path` that already holds some of the texels (at level_offsets), the
+    rest of the file goes into it and it is committed."""
+    parts = _file_parts(texture, zstd_level)
+    if file is None:
+        return write_bytes(path, parts)
+    position = 0
+    for part in parts:
+        size = memoryview(part).nbytes
+        if not file.holds(position, size):
+            file.put(position, part)
+        position += size
+    return file.commit()
 
 
 def read(path) -> dict:

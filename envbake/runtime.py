@@ -304,6 +304,15 @@ class Runtime:
         cl.enqueue_copy(self.queue, out, buffer)
         return out
 
+    def read(self, buffer, out, offset: int = 0):
+        """Queue a copy of `buffer` from byte `offset` into the array `out` and return its event:
+        it waits for the kernels queued before it, not for those queued after."""
+        return _cl().enqueue_copy(self.queue, out, buffer, src_offset=offset, is_blocking=False)
+
+    def finish(self) -> None:
+        """Wait for everything queued."""
+        self.queue.finish()
+
     def run(self, name: str, global_size, *args, local_size=None):
         """Enqueue kernel `name` over `global_size` with `args`; returns the event."""
         return self.kernel(name)(self.queue, tuple(int(g) for g in global_size),

@@ -340,12 +340,13 @@ inline void store_half(float4 v, size_t i, __global half *dst)
 /* Rows 2 j2 and 2 j2 + 1, texels i0..i0 + 7, of level 0 (float4, or with level0_half the rgba16f
  * bits), and with mip1 != 0 their four texels of level 1, as cube_downsample makes them: the
  * level 0 of a full-size half file is never held in float32 (100 MB at 1024², and a pass to
- * convert it). Global size (n / 8, n / 2, 6), n a multiple of 8. */
+ * convert it). Global size (n / 8, n / 2, faces) from face face0 (a face a launch, so that each
+ * can be written out while the next bakes), n a multiple of 8. */
 __kernel void resample_equirect8(__global const float4 *img, int w, int h, int n, int k,
                                  float cos_r, float sin_r, __global float4 *out, int level0_half,
-                                 __global float4 *level1, int mip1)
+                                 __global float4 *level1, int mip1, int face0)
 {
-    int i0 = 8 * get_global_id(0), j2 = get_global_id(1), face = get_global_id(2);
+    int i0 = 8 * get_global_id(0), j2 = get_global_id(1), face = face0 + get_global_id(2);
     float4 mean[2][8];
     for (int r = 0; r < 2; ++r) {
         resample_row8(img, w, h, n, k, cos_r, sin_r, face, i0, 2 * j2 + r, mean[r]);

@@ -276,3 +276,35 @@ def test_float8_kernel_level0_half_and_level1(n):
     np.testing.assert_allclose(floats[1], rt.to_host(level1, (6, n // 2, n // 2, 4)), rtol=1e-6)
     # and a bake at twice the size, filtered down, also goes through the kernel's level 1
     assert len(cubemap.bake(env, n // 2, mips=False)) == 1
+
+
+@pytest.mark.parametrize("width, n", [(256, 64), (1024, 16)])  # 16 from 1024: baked at 128, filtered down
+def test_streamed_ktx2_is_the_plain_write(tmp_path, width, n):
+    """cubemap() hands level 0's faces to the KTX2 file as the device finishes them; the file is
+    byte for byte what baking first and writing after gives."""
+    img = _textured_sky(width)
+    src = write_image(tmp_path / "sky.exr", img[..., :3], "half")
+    streamed = cubemap.cubemap(src, tmp_path / "streamed.ktx2", CubemapOptions(face_size=n)).path
+    env = hdri.read_hdri(src)
+    plain = cubemap.write(env, cubemap.bake(env, n, half=True), tmp_path / "plain.ktx2").path
+    assert streamed.read_bytes() == plain.read_bytes()
+
+
+def test_streamed_ktx2_failing_midway_leaves_the_old_file(tmp_path, monkeypatch):
+    src = write_image(tmp_path / "sky.exr", direction_coded(256))
+    out = tmp_path / "sky.ktx2"
+    out.write_bytes(b"the previous bake")
+    real_bake = cubemap.bake
+
+    def failing_bake(*args, on_face=None, **kw):
+        def two_faces(face, texels):
+            if face == 2:
+                raise RuntimeError("device lost")
+            on_face(face, texels)
+        return real_bake(*args, on_face=two_faces, **kw)
+
+    monkeypatch.setattr(cubemap, "bake", failing_bake)
+    with pytest.raises(RuntimeError, match="device lost"):
+        cubemap.cubemap(src, out, CubemapOptions(face_size=64))
+    assert out.read_bytes() == b"the previous bake"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sky.exr", "sky.ktx2"]

@@ -489,3 +489,35 @@ def test_corrupt_bytes_give_input_errors_only(tmp_path):
             except InputError:
                 rejected += 1
         assert rejected > 30
+
+
+@pytest.mark.parametrize("fmt", ["rgba16f", "rgb9e5", "r8"])
+@pytest.mark.parametrize("shape_key", ["cube", "2d-partial-odd", "3d"])
+def test_level_offsets_from_shapes_alone(fmt, shape_key):
+    """level_offsets of placeholders (np.broadcast_to) is the level index of the file write() makes,
+    parsed here with struct."""
+    tex = make_texture(fmt, shape_key, metadata={"envbake": "x" * 7})
+    data = ktx2.encode(tex)
+    count = struct.unpack_from("<I", data, 40)[0]
+    index = [struct.unpack_from("<3Q", data, 80 + 24 * i)[0] for i in range(count)]
+    placeholders = Texture(tex.kind, [np.broadcast_to(np.float32(0), lv.shape) for lv in tex.levels], fmt,
+                           metadata=tex.metadata)
+    assert ktx2.level_offsets(placeholders) == index
+
+
+def test_write_in_pieces_gives_the_same_bytes(tmp_path):
+    """A StreamedFile that already holds level 0's faces (put out of order) takes the rest of the
+    file from write(), which skips what is held: the same bytes as the plain write."""
+    from envbake.fileio import StreamedFile
+
+    tex = make_texture("rgba16f", "cube", seed=3)
+    path = tmp_path / "sky.ktx2"
+    start = ktx2.level_offsets(tex)[0]
+    with StreamedFile(path) as file:
+        for face in (3, 0, 5, 1, 4, 2):
+            data = formats.encode("rgba16f", tex.levels[0][face])
+            file.put(start + face * data.nbytes, data)
+        assert file.holds(start, 6 * data.nbytes) and not file.holds(0, 80)
+        ktx2.write(path, tex, file=file)
+    assert path.read_bytes() == ktx2.encode(tex)
+    assert [p.name for p in tmp_path.iterdir()] == ["sky.ktx2"]
