@@ -42,6 +42,7 @@ demo: install
 # The benchmarks' reference tools (py360convert, Open3D, mesh2sdf) are only needed here.
 bench: install
 	$(PY) -m pip install --quiet -e '.[test,bench]'
+	$(PY) -m compileall -q envbake  # modules edited since the install: time them as a wheel runs them
 	$(PY) bench/run.py
 
 clean:
