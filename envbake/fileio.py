@@ -1,7 +1,8 @@
 """fileio: atomic writes, so a crash or a bad encode never leaves a half-written output.
 
 Every output is written to a temporary file beside its target, synced, and renamed onto it:
-write_bytes in one go, StreamedFile in pieces that are synced while the caller makes the next.
+StreamedFile in pieces that are synced while the caller makes the next, write_bytes through it in
+one go, atomic_path for writers that want a path.
 """
 
 from __future__ import annotations
@@ -19,16 +20,26 @@ def _temp_beside(target: Path) -> tuple[int, str]:
     return tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp" + target.suffix)
 
 
+def _install(tmp: str, target: Path) -> None:
+    os.chmod(tmp, 0o644)  # mkstemp makes it 0600; an output is an ordinary file
+    os.replace(tmp, target)
+
+
 @contextlib.contextmanager
 def atomic_path(target):
-    """Yield a temporary path beside `target`; rename it onto `target` only if the block succeeds."""
+    """Yield a temporary path beside `target`, for writers that take a path (OpenImageIO); once
+    the block succeeds the file is synced and renamed onto `target`, else removed."""
     target = Path(target)
     fd, tmp = _temp_beside(target)
     os.close(fd)
     try:
         yield Path(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, target)
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        _install(tmp, target)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
@@ -36,16 +47,13 @@ def atomic_path(target):
 
 
 def write_bytes(target, data) -> Path:
-    """Write `data` (bytes, or a list of bytes-like chunks written in order) to `target` atomically."""
-    with atomic_path(target) as tmp:
-        with open(tmp, "wb") as f:
-            if isinstance(data, (list, tuple)):
-                f.writelines(data)  # big levels go out as they are, without a joined copy
-            else:
-                f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-    return Path(target)
+    """Write `data` (bytes, or a list of bytes-like chunks written in order) to `target` atomically;
+    big chunks go out as they are, without a joined copy."""
+    with StreamedFile(target) as file:
+        offset = 0
+        for chunk in data if isinstance(data, (list, tuple)) else [data]:
+            offset = file.put(offset, chunk)
+        return file.commit()
 
 
 def write_json(target, obj) -> Path:
@@ -55,9 +63,9 @@ def write_json(target, obj) -> Path:
 class StreamedFile:
     """An atomic write in pieces. put(offset, data) writes a piece of a temporary file beside
     `target`, and a thread syncs it to disk while the caller goes on; commit() syncs the rest and
-    renames the file onto `target`. The sync of write_bytes, spread over the work that makes the
-    pieces: on the bench machine's disk a sync costs 1.2 ms per MB, 0.08 s of a cube-map bake's
-    67 MB. Leaving the `with` block without commit() (an error) removes the temporary file.
+    renames the file onto `target`. So the sync overlaps the work that makes the pieces: on the
+    bench machine's disk a sync costs 1.2 ms per MB, 0.08 s of a cube-map bake's 67 MB. Leaving
+    the `with` block without commit() (an error) removes the temporary file.
 
         with StreamedFile("sky.ktx2") as file:
             file.put(4096, first_piece)
@@ -76,7 +84,8 @@ class StreamedFile:
         self._syncer = threading.Thread(target=self._sync_loop, name="envbake-sync", daemon=True)
         self._syncer.start()
 
-    def put(self, offset: int, data) -> None:
+    def put(self, offset: int, data) -> int:
+        """Write `data` at `offset`; returns where it ends."""
         view = memoryview(data).cast("B")
         start = offset
         while view:
@@ -86,6 +95,7 @@ class StreamedFile:
         with self._wake:
             self._unsynced = True
             self._wake.notify()
+        return offset
 
     def holds(self, offset: int, length: int) -> bool:
         """Whether put() has written all of [offset, offset + length)."""
@@ -101,8 +111,7 @@ class StreamedFile:
             raise self._error
         os.fsync(self._fd)
         self._close()
-        os.chmod(self._tmp, 0o644)
-        os.replace(self._tmp, self.target)
+        _install(self._tmp, self.target)
         self._tmp = None
         return self.target
 
