@@ -43,7 +43,6 @@ FORMATS = {f.name: f for f in [
 ]}
 
 
-
 def encode(name: str, array: np.ndarray) -> memoryview:
     """float32 texels (..., channels) → the format's bytes (a memoryview over them, not a copy)."""
     fmt = FORMATS[name]

@@ -66,7 +66,7 @@ def _file_parts(texture: Texture, zstd_level: int | None) -> list:
     dfd = _dfd_bytes(texture.format)
     kvd = _kvd_bytes(_key_values(texture, zstd_level))
     level_count = len(level_data)
-    dfd_offset = 80 + 24 * level_count
+    dfd_offset = _dfd_offset(level_count)
     kvd_offset = dfd_offset + len(dfd)
     end = kvd_offset + len(kvd)
 
@@ -83,6 +83,10 @@ def _file_parts(texture: Texture, zstd_level: int | None) -> list:
     index = b"".join(struct.pack("<3Q", offsets[i], len(level_data[i]), uncompressed[i])
                      for i in range(level_count))
     return [header + index + dfd + kvd] + body
+
+
+def _dfd_offset(level_count: int) -> int:
+    return 80 + 24 * level_count  # after the header and the level index
 
 
 def _alignment(fmt) -> int:
@@ -104,7 +108,7 @@ def level_offsets(texture: Texture) -> list[int]:
     shapes are read, so placeholders (np.broadcast_to) give the offsets before the texels exist."""
     fmt = FORMATS[texture.format]
     _Layout.of(texture)
-    head = 80 + 24 * len(texture.levels) + len(_dfd_bytes(texture.format)) + \
+    head = _dfd_offset(len(texture.levels)) + len(_dfd_bytes(texture.format)) + \
         len(_kvd_bytes(_key_values(texture, None)))
     sizes = [level.size // fmt.channels * fmt.bytes_per_texel for level in texture.levels]
     return _level_offsets(head, sizes, _alignment(fmt))

@@ -167,6 +167,16 @@ inline float triangle_solid_angle(float3 a, float3 b, float3 c)
     return 2.0f * atan2(triple, denom);
 }
 
+/* float32 -> the half bits a file stores at dst[4 i .. 4 i + 3]: NaN -> 0 and clamped to +-65504
+ * first (a file never gets an Inf), then round to nearest even (what numpy's astype(float16) does).
+ * vstore_half is core OpenCL C: no cl_khr_fp16 needed. */
+inline void store_half4(float4 v, size_t i, __global half *dst)
+{
+    v = isnan(v) ? (float4)(0.0f) : v;
+    v = v < -65504.0f ? (float4)(-65504.0f) : (v > 65504.0f ? (float4)(65504.0f) : v);
+    vstore_half4_rte(v, i, dst);
+}
+
 /* Exact solid angle of texel (i, j) of an n-face (the same on every face). */
 inline float texel_solid_angle(int n, int i, int j)
 {

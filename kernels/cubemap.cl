@@ -328,15 +328,6 @@ inline float texel_weight(int n, int i, int j)
     return face_jacobian(((float)i + 0.5f) * inv - 1.0f, ((float)j + 0.5f) * inv - 1.0f);
 }
 
-/* float32 -> the rgba16f bits a file gets: NaN -> 0, clamped to +-65504, round to nearest even
- * (as formats.cl's float_to_half). */
-inline void store_half(float4 v, size_t i, __global half *dst)
-{
-    v = isnan(v) ? (float4)(0.0f) : v;
-    v = v < -65504.0f ? (float4)(-65504.0f) : (v > 65504.0f ? (float4)(65504.0f) : v);
-    vstore_half4_rte(v, i, dst);
-}
-
 /* Rows 2 j2 and 2 j2 + 1, texels i0..i0 + 7, of level 0 (float4, or with level0_half the rgba16f
  * bits), and with mip1 != 0 their four texels of level 1, as cube_downsample makes them: the
  * level 0 of a full-size half file is never held in float32 (100 MB at 1024², and a pass to
@@ -353,7 +344,7 @@ __kernel void resample_equirect8(__global const float4 *img, int w, int h, int n
         size_t row = ((size_t)face * n + 2 * j2 + r) * n + i0;
         for (int l = 0; l < 8; ++l) {
             if (level0_half)
-                store_half(mean[r][l], row + l, (__global half *)out);
+                store_half4(mean[r][l], row + l, (__global half *)out);
             else
                 out[row + l] = mean[r][l];
         }
