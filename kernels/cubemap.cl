@@ -21,6 +21,11 @@ inline int floor_int(float x)
 /* x^2 + z^2 of a unit direction below which (within ~17 degrees of a pole) the equirect map bends
  * too much across a texel for the fast paths' affine footprint */
 #define POLAR_RHO2 0.09f
+/* Texels from a pole (in face coordinates) within which resample_row8 makes exact lookups: there the
+ * map's bend across a texel is a few % of the footprint (0.1 / distance in texels). At 1024² from
+ * 4096 x 2048 this is 0.03 % of the polar faces' texels where POLAR_RHO2 alone made it 8 %, at the
+ * same error near the poles (forest.exr at 256²: p99 1.19 % against 1.23 %). */
+#define POLAR_TEXELS 10.0f
 
 /* The k x k sub-sample grid of texel (i, j): sub-sample (a, b) sits at face coordinates
  * (sc0 + offset(a), tc0 + offset(b)) around the texel centre (sc0, tc0). */
@@ -173,6 +178,49 @@ __kernel void resample_to_cube(__global const float4 *src, int w, int h, int m, 
                + wd[q].s##L * (wm[0].s##L * v0 + wm[1].s##L * v1 + wm[2].s##L * v2 + wm[3].s##L * v3); } \
     acc##L += strip; }
 
+/* k x k bilinear taps whose pixels all lie in a window of 3 rows x C columns (C = 4 or 6, from r0,
+ * c0 relative to the centre pixel cx_i, cy_i): each tap adds its bilinear weights to the window's,
+ * and the pixels are read once at the end (3 C reads a texel, where the taps would make 4 k^2). */
+#define WROW4(q) float8 w##q##0 = 0.0f, w##q##1 = 0.0f, w##q##2 = 0.0f, w##q##3 = 0.0f;
+#define WROW6(q) WROW4(q) float8 w##q##4 = 0.0f, w##q##5 = 0.0f;
+#define WADD4(q) float8 hy##q = hat8(y - (float)q) * wgt; \
+    w##q##0 += hy##q * hx0; w##q##1 += hy##q * hx1; w##q##2 += hy##q * hx2; w##q##3 += hy##q * hx3;
+#define WADD6(q) WADD4(q) w##q##4 += hy##q * hx4; w##q##5 += hy##q * hx5;
+#define HX4 float8 hx0 = hat8(x), hx1 = hat8(x - 1.0f), hx2 = hat8(x - 2.0f), hx3 = hat8(x - 3.0f);
+#define HX6 HX4 float8 hx4 = hat8(x - 4.0f), hx5 = hat8(x - 5.0f);
+#define WINDOW_TAPS(C) { \
+    WROW##C(0) WROW##C(1) WROW##C(2) \
+    float8 x_org = cx_f - convert_float8(c0), y_org = cy_f - convert_float8(r0); \
+    for (int b = 0; b < k; ++b) { \
+        float ot = first + (float)b * step; \
+        float8 x_row = x_org + juy * ot, y_row = y_org + jvy * ot, w_row = 1.0f + gt * ot; \
+        for (int a = 0; a < k; ++a) { \
+            float os = first + (float)a * step; \
+            float8 x = x_row + jux * os, y = y_row + jvx * os, wgt = w_row + gs * os; \
+            HX##C \
+            { WADD##C(0) WADD##C(1) WADD##C(2) } } } \
+    wsum = (float)(k * k);  /* the offsets are symmetric: the tilt terms sum to 0 */ \
+    int8 win_cols[C]; \
+    for (int c = 0; c < C; ++c) { \
+        int8 col = cx_i + c0 + c; \
+        win_cols[c] = col < 0 ? col + w : (col >= w ? col - w : col); } \
+    int8 win_r0 = cy_i + r0; \
+    LANE_WINDOW(0, C) LANE_WINDOW(1, C) LANE_WINDOW(2, C) LANE_WINDOW(3, C) \
+    LANE_WINDOW(4, C) LANE_WINDOW(5, C) LANE_WINDOW(6, C) LANE_WINDOW(7, C) }
+#define WIN_ROW4(L, q) \
+    sum += (w##q##0).s##L * img[r + win_cols[0].s##L] + (w##q##1).s##L * img[r + win_cols[1].s##L] \
+         + (w##q##2).s##L * img[r + win_cols[2].s##L] + (w##q##3).s##L * img[r + win_cols[3].s##L];
+#define WIN_ROW6(L, q) WIN_ROW4(L, q) \
+    sum += (w##q##4).s##L * img[r + win_cols[4].s##L] + (w##q##5).s##L * img[r + win_cols[5].s##L];
+#define WIN_ROW(L, q, C) { \
+    int r = win_r0.s##L + q; \
+    r = (r < 0 ? 0 : (r > h - 1 ? h - 1 : r)) * w; \
+    WIN_ROW##C(L, q) }
+#define LANE_WINDOW(L, C) { \
+    float4 sum = 0.0f; \
+    WIN_ROW(L, 0, C) WIN_ROW(L, 1, C) WIN_ROW(L, 2, C) \
+    acc##L += sum; }
+
 #define LANE_STORE(L) mean[L] = (float4)(acc##L.xyz / wsum.s##L, 1.0f)
 
 /* The largest of eight lanes. */
@@ -205,8 +253,44 @@ inline float8 hat8(float8 t)
     return t < 1.0f ? 1.0f - t : (float8)(0.0f);
 }
 
+/* The k x k lookups of eight texels at pixel positions (cx, cy) + J (os, ot), for J the Jacobian
+ * (jux juy; jvx jvy) and (os, ot) the sub-texel offsets, weighted 1 + gs os + gt ot, into
+ * mean[0..7]: the polar faces, and side-face footprints over 2 pixels tall. Where the taps of all
+ * eight stay in 3 x 4 (or 3 x 6) pixels, the window way (WINDOW_TAPS): the polar faces of a 1024²
+ * bake from 4096 x 2048 in 0.069 s each against 0.091 s, the same sums in another order. */
+inline void affine_taps8(__global const float4 *img, int w, int h, int k, float inv, float8 cx, float8 cy,
+                         float8 jux, float8 juy, float8 jvx, float8 jvy, float8 gs, float8 gt, float4 *mean)
+{
+    float4 acc0 = 0.0f, acc1 = 0.0f, acc2 = 0.0f, acc3 = 0.0f, acc4 = 0.0f, acc5 = 0.0f, acc6 = 0.0f, acc7 = 0.0f;
+    float8 wsum = 0.0f;
+    float step = inv / (float)k, first = 0.5f * step - 0.5f * inv;
+    /* the taps' reach in pixels either side of the centre, and the window of pixels it covers */
+    float8 reach_x = -first * (abs8(jux) + abs8(juy)), reach_y = -first * (abs8(jvx) + abs8(jvy));
+    int8 cx_i = convert_int8(cx + 16.0f) - 16, cy_i = convert_int8(cy + 16.0f) - 16;  /* floor */
+    float8 cx_f = cx - convert_float8(cx_i), cy_f = cy - convert_float8(cy_i);
+    int8 c0 = convert_int8(cx_f - reach_x + 16.0f) - 16, r0 = convert_int8(cy_f - reach_y + 16.0f) - 16;
+    int8 c1 = convert_int8(cx_f + reach_x + 16.0f) - 16, r1 = convert_int8(cy_f + reach_y + 16.0f) - 16;
+    float cols = max8(convert_float8(c1 - c0)), rows = max8(convert_float8(r1 - r0));
+    if (rows <= 1.0f && cols <= 2.0f)
+        WINDOW_TAPS(4)
+    else if (rows <= 1.0f && cols <= 4.0f)
+        WINDOW_TAPS(6)
+    else {
+        for (int b = 0; b < k; ++b) {
+            float ot = first + (float)b * step;
+            for (int a = 0; a < k; ++a) {
+                float os = first + (float)a * step;
+                TAP8(cx + jux * os + juy * ot, cy + jvx * os + jvy * ot, 1.0f + gs * os + gt * ot)
+            }
+        }
+    }
+    LANE_STORE(0); LANE_STORE(1); LANE_STORE(2); LANE_STORE(3);
+    LANE_STORE(4); LANE_STORE(5); LANE_STORE(6); LANE_STORE(7);
+}
+
 /* The mean of the bilinear source over each texel's footprint, weighted by solid angle, three ways:
- *  - within POLAR_RHO2 of a pole (any lane): k x k exact direction lookups;
+ *  - within POLAR_TEXELS texels of a pole (and within POLAR_RHO2; any lane): k x k exact
+ *    direction lookups;
  *  - side faces, footprints under 2 pixels tall: u depends on sc alone, so the footprint is a
  *    parallelogram with vertical sides, the image of [x0, x1] x [y0, y1] sheared by `slope`. Its
  *    integral is exact in y and in x over each pixel's hat, and to first order in the shear:
@@ -217,7 +301,8 @@ inline float8 hat8(float8 t)
  *    256² from 1024 x 512, p99: 0.72 % against 0.95 %; two strips: 0.21 %, but 50 % slower). On
  *    the polar faces a footprint's edges slant both ways: strips there need 3x as many to match
  *    the lookups' error, and take longer;
- *  - elsewhere: k x k lookups along the texel centre's Jacobian (the map is close to affine there).
+ *  - elsewhere: k x k lookups along the texel centre's Jacobian (the map is close to affine there),
+ *    affine_taps8.
  * Row j of a face, texels i0..i0 + 7, into mean[0..7]. */
 inline void resample_row8(__global const float4 *img, int w, int h, int n, int k, float cos_r, float sin_r,
                           int face, int i0, int j, float4 *mean)
@@ -238,7 +323,8 @@ inline void resample_row8(__global const float4 *img, int w, int h, int n, int k
     float8 wsum = 0.0f;
     float step = inv / (float)k, first = 0.5f * step - 0.5f * inv;
 
-    if (-max8(-rho2) < POLAR_RHO2) {  /* exact lookups, weighted by dOmega/dA = (1 + sc^2 + tc^2)^(-3/2) */
+    float polar_rho = POLAR_TEXELS * inv;
+    if (-max8(-rho2) < fmin(POLAR_RHO2, polar_rho * polar_rho)) {  /* exact lookups, weighted by dOmega/dA = (1 + sc^2 + tc^2)^(-3/2) */
         for (int b = 0; b < k; ++b) {
             float tc = tc0 + first + (float)b * step;
             for (int a = 0; a < k; ++a) {
@@ -301,13 +387,8 @@ inline void resample_row8(__global const float4 *img, int w, int h, int n, int k
                 wsum += wstrip;
             }
         } else {
-            for (int b = 0; b < k; ++b) {
-                float ot = first + (float)b * step;
-                for (int a = 0; a < k; ++a) {
-                    float os = first + (float)a * step;
-                    TAP8(cx + jux * os + juy * ot, cy + jvx * os + jvy * ot, 1.0f + gs * os + gt * ot)
-                }
-            }
+            affine_taps8(img, w, h, k, inv, cx, cy, jux, juy, jvx, jvy, gs, gt, mean);
+            return;
         }
     }
     LANE_STORE(0); LANE_STORE(1); LANE_STORE(2); LANE_STORE(3);

@@ -252,6 +252,30 @@ def test_float8_kernel_has_no_seam():
     np.testing.assert_allclose(b, a, rtol=2e-3)
 
 
+def test_float8_kernel_polar_faces_sum_the_lookups_of_the_scalar_kernel():
+    """On the polar faces away from the poles, resample_equirect8 makes the same k x k lookups as
+    resample_to_cube's exact ones, summed by pixel (WINDOW_TAPS) or by lookup: at 256² the two
+    agree to 8.6e-5 at most (the affine map's bend); a window a column off is 34 % out at p99."""
+    from envbake import runtime
+
+    n, width = 256, 1024
+    img = _textured_sky(width)
+    env = hdri.Environment("synthetic", "", width, width // 2, "equirect", equirect=img)
+    k, _ = cubemap._supersampling(env, n)
+    fast = cubemap.bake(env, n, mips=False)[0]
+    rt = runtime.get()
+    out = rt.empty(6 * n * n * 16)
+    rt.run("resample_to_cube", (n, n, 6), rt.to_device(img), np.int32(width), np.int32(width // 2),
+           np.int32(0), np.int32(n), np.int32(k), np.float32(1), np.float32(0), out,
+           local_size=runtime.face_tile(n))
+    exact = rt.to_host(out, (6, n, n, 4))
+    s = ((np.arange(n) + 0.5) * 2 / n - 1) ** 2
+    r2 = s[None, :] + s[:, None]
+    away = r2 / (1 + r2) >= 0.09  # beyond resample_to_cube's own POLAR_RHO2
+    for face in (2, 3):
+        np.testing.assert_allclose(fast[face][away, :3], exact[face][away, :3], rtol=5e-4)
+
+
 @pytest.mark.parametrize("n", [64, 128])
 def test_float8_kernel_level0_half_and_level1(n):
     """resample_equirect8 writes level 0 as the bits formats.to_half gives its float32 texels (over
