@@ -20,6 +20,7 @@ import contextlib
 import hashlib
 import logging
 import math
+import os
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -140,19 +141,35 @@ def read_early(path) -> None:
     def work():
         import OpenImageIO as oiio
 
-        with contextlib.suppress(Exception):
-            inp = oiio.ImageInput.open(key)
-            if inp is not None:
-                try:
-                    if inp.spec().nchannels >= 3:
-                        got.append(_decode(inp))
-                finally:
-                    inp.close()
+        # Leave a core to the set-up that runs meanwhile (imports, device): it holds the GIL, so it
+        # runs on one core at most, and it is as long as a 4096 x 2048 decode on one thread (0.3 s).
+        saved = {name: oiio.get_int_attribute(name) for name in ("threads", "exr_threads")}
+        for name in saved:
+            oiio.attribute(name, max(1, _cores() - 1))
+        try:
+            with contextlib.suppress(Exception):
+                inp = oiio.ImageInput.open(key)
+                if inp is not None:
+                    try:
+                        if inp.spec().nchannels >= 3:
+                            got.append(_decode(inp))
+                    finally:
+                        inp.close()
+        finally:
+            for name, value in saved.items():
+                oiio.attribute(name, value)
 
     # not a daemon: an early exit (a bad option) waits for OpenEXR instead of killing it mid-call
     thread = threading.Thread(target=work, name="envbake-read")
     _early[key] = (thread, got)
     thread.start()
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
 
 
 def _take_early(job) -> tuple | None:

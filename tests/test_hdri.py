@@ -43,18 +43,32 @@ def test_clean_image_counts_nothing():
 
 
 @pytest.mark.parametrize("name, fmt", [("sky.exr", "half"), ("sky.exr", "float"), ("sky.hdr", "float")])
-def test_read_early_gives_what_read_hdri_reads(tmp_path, name, fmt):
+def test_read_early_gives_what_read_hdri_reads(tmp_path, name, fmt, monkeypatch):
     from .test_cubemap import direction_coded, write_image
 
     img = direction_coded(128)
     img[3, 5, 1] = -2.0  # one value to clean, as the bake's read would
     path = write_image(tmp_path / name, img, fmt)
     plain = hdri.read_hdri(path)
+    import OpenImageIO as oiio
+
+    threads = oiio.get_int_attribute("threads"), oiio.get_int_attribute("exr_threads")
+    seen = []
+    decode = hdri._decode
+
+    def watched(inp):
+        seen.append((oiio.get_int_attribute("threads"), oiio.get_int_attribute("exr_threads")))
+        return decode(inp)
+
+    monkeypatch.setattr(hdri, "_decode", watched)
     hdri.read_early(path)
     early = hdri.read_hdri(path)
     assert early.sha256 == plain.sha256 and early.layout == plain.layout
     np.testing.assert_array_equal(early.equirect, plain.equirect)
     assert not hdri._early  # taken, nothing left behind
+    # the decode ran on a core fewer than there are, and OpenImageIO got its settings back
+    assert seen == [(max(1, hdri._cores() - 1),) * 2]
+    assert (oiio.get_int_attribute("threads"), oiio.get_int_attribute("exr_threads")) == threads
 
 
 @pytest.mark.parametrize("case", ["missing", "truncated", "single_channel"])
