@@ -1,7 +1,7 @@
 """bench_sdf: `envbake sdf` on the Stanford bunny beside Open3D and mesh2sdf, plus full-grid accuracy.
 
 Rows:
-  sdf_bunny_N128   whole process (python -m envbake.cli sdf ...), median of 3, beside Open3D's
+  sdf_bunny_N128   whole process (python -m envbake sdf ...), median of 3, beside Open3D's
                    RaycastingScene.compute_signed_distance (exact distance, parity sign) and mesh2sdf
                    on the same voxel centres (mesh2sdf: its own N^3 cube at the same N), in-process
                    times that include building their scenes; ratios are reference / envbake.

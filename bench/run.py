@@ -38,7 +38,7 @@ def time_process(args, repeat: int = 5, cwd=None) -> float:
 
 
 def envbake_cmd(*args) -> list[str]:
-    return [sys.executable, "-m", "envbake.cli", *map(str, args), "--quiet"]
+    return [sys.executable, "-m", "envbake", *map(str, args), "--quiet"]
 
 
 def main(argv: list[str]) -> int:

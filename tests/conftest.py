@@ -28,9 +28,10 @@ def shared_dir() -> Path:
 
 
 def run_cli(*args, cwd=None, env=None, check=None):
-    """Run `python -m envbake.cli ARGS` in a subprocess; returns CompletedProcess (text)."""
+    """Run `python -m envbake ARGS` (what the `envbake` command runs) in a subprocess; returns
+    CompletedProcess (text)."""
     full_env = dict(os.environ, **(env or {}))
-    proc = subprocess.run([sys.executable, "-m", "envbake.cli", *map(str, args)], cwd=cwd, env=full_env,
+    proc = subprocess.run([sys.executable, "-m", "envbake", *map(str, args)], cwd=cwd, env=full_env,
                           capture_output=True, text=True, stdin=subprocess.DEVNULL)
     if check is not None and proc.returncode != check:
         raise AssertionError(f"exit {proc.returncode} != {check}\nstdout: {proc.stdout}\nstderr: {proc.stderr}")

@@ -292,7 +292,7 @@ face_size = 8
 def _start_paused_build(root: Path, pause: Path, *args):
     pause.mkdir()
     env = dict(os.environ, **{eb.PAUSE_ENV: str(pause)})
-    return subprocess.Popen([sys.executable, "-m", "envbake.cli", "build", "--json", *map(str, args)],
+    return subprocess.Popen([sys.executable, "-m", "envbake", "build", "--json", *map(str, args)],
                             cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             stdin=subprocess.DEVNULL)
 
@@ -375,7 +375,7 @@ def test_two_concurrent_builds_share_one_cache(tmp_path):
     projects = [tmp_path / name for name in ("p1", "p2", "p3")]
     for p in projects:
         _project(p, manifest)
-    procs = [subprocess.Popen([sys.executable, "-m", "envbake.cli", "build", "--json", "--cache", str(cache)],
+    procs = [subprocess.Popen([sys.executable, "-m", "envbake", "build", "--json", "--cache", str(cache)],
                               cwd=p, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for p in projects[:2]]
     docs = []

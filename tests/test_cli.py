@@ -63,6 +63,18 @@ def test_eight_bit_input_warns_and_decodes_srgb(tmp_path):
     assert mean[0] == pytest.approx(((128 / 255 + 0.055) / 1.055) ** 2.4, rel=1e-4)  # sRGB 128 → 0.2158 linear
 
 
+@pytest.mark.parametrize("spelling", ["./sky.exr", "sky.exr"])
+def test_the_command_bakes_what_the_library_bakes(tmp_path, spelling):
+    """The `envbake` command starts decoding its input before it loads the CLI (envbake.__main__);
+    what it writes is what envbake.cubemap() writes, however the path is spelt."""
+    import envbake
+
+    src = write_image(tmp_path / "sky.exr", direction_coded(64) * 3, "half")
+    run_cli("cubemap", spelling, "-o", "cli.ktx2", "--size", "16", "--quiet", cwd=tmp_path, check=0)
+    envbake.cubemap(src, tmp_path / "lib.ktx2", envbake.CubemapOptions(face_size=16))
+    assert (tmp_path / "cli.ktx2").read_bytes() == (tmp_path / "lib.ktx2").read_bytes()
+
+
 @pytest.mark.parametrize("args", [["--size", "100"], ["--format", "rgb8"], ["--container", "png"], ["--bogus"]])
 def test_usage_errors_exit_2(tmp_path, args):
     proc = run_cli("cubemap", SAMPLE_HDRI, "-o", tmp_path / "c.ktx2", *args)

@@ -123,3 +123,6 @@ def test_wheel_ships_the_kernels(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     for kernel in sorted(p.name for p in (ROOT / "kernels").iterdir() if p.suffix in (".cl", ".h")):
         assert f"envbake/kernels/{kernel}" in names
+    # the `envbake` command is the entry that starts an input's decode before loading the CLI
+    entry_points = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
+    assert "envbake = envbake.__main__:run" in zipfile.ZipFile(wheel).read(entry_points).decode()
