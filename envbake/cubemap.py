@@ -80,7 +80,9 @@ def cubemap(source, output, options: CubemapOptions = CUBEMAP_DEFAULTS,
             data = formats.encode(options.format, texels)
             file.put(level0 + face * data.nbytes, data)
 
-        levels = bake(env, n, on_face=put_face, **bake_options)
+        # level 0 in memory laid out as in the file, so that its faces can go to the disk directly
+        out0 = file.buffer(shapes.levels[0].shape, np.float16, level0)
+        levels = bake(env, n, on_face=put_face, out0=out0, **bake_options)
         _drop_pixels(env, source)
         return write(env, levels, output, options, file=file)
 
@@ -111,12 +113,14 @@ def write(env: Environment, levels: list[np.ndarray], output, options: CubemapOp
 
 def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.0,
          device: str | None = None, progress: Progress | None = None, half: bool = False,
-         on_face: Callable[[int, np.ndarray], None] | None = None) -> list[np.ndarray]:
+         on_face: Callable[[int, np.ndarray], None] | None = None,
+         out0: np.ndarray | None = None) -> list[np.ndarray]:
     """Cube levels (6, n, n, 4) float32 of `env`: level 0 of size `face_size`, then the mip chain.
     With `half`, level 0 comes back as float16, as a half format stores it (NaN -> 0, clamped to
     +-65504); the mips are still made from its float32 texels. `on_face(face, texels)` is called
     with each face of level 0, in order, as soon as the device has it (to write it out while the
-    rest bakes)."""
+    rest bakes). `out0`: where level 0 goes when the kernel makes it directly (a C-contiguous array
+    of its shape and dtype), else a new array."""
     rt = runtime.get(device)
     c, s = math.cos(math.radians(rotate)), math.sin(math.radians(rotate))
     # Bake level 0 at a size where k stays small, then filter down to the size asked for.
@@ -134,7 +138,9 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
     if m == 0 and n >= LANES_MIN_FACE:
         # eight texels of a row per work-item, in float8 lanes, two rows at a time with their level 1
         top = n == face_size
-        level = np.empty((6, n, n, 4), np.float16 if half and top else np.float32)
+        shape, dtype = (6, n, n, 4), np.dtype(np.float16 if half and top else np.float32)
+        fits = top and out0 is not None and out0.shape == shape and out0.dtype == dtype and out0.flags.c_contiguous
+        level = out0 if fits else np.empty(shape, dtype)
         level1 = np.empty((6, n // 2, n // 2, 4) if count > 1 or not top else (4,), np.float32)
         out, out1, src = rt.wrap(level, writable=True), rt.wrap(level1, writable=True), rt.wrap(image)
         held += [level, level1]

@@ -2,7 +2,9 @@
 
 Every output is written to a temporary file beside its target, synced, and renamed onto it:
 StreamedFile in pieces that are synced while the caller makes the next, write_bytes through it in
-one go, atomic_path for writers that want a path.
+one go, atomic_path for writers that want a path. Big pieces whose memory lines up with their place
+in the file (StreamedFile.buffer makes such arrays) go to the disk directly (O_DIRECT), past the
+page cache: no copy into it, and nothing of theirs left for the final sync.
 """
 
 from __future__ import annotations
@@ -13,6 +15,9 @@ import os
 import tempfile
 import threading
 from pathlib import Path
+
+DIRECT_ALIGN = 4096  # a page: direct ranges never share one with the buffered writes around them
+DIRECT_MIN = 1 << 20  # smaller pieces are cheaper through the page cache
 
 
 def _temp_beside(target: Path) -> tuple[int, str]:
@@ -60,12 +65,26 @@ def write_json(target, obj) -> Path:
     return write_bytes(target, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode())
 
 
+def _pwrite(fd: int, view, offset: int) -> None:
+    while view:
+        written = os.pwrite(fd, view, offset)
+        view, offset = view[written:], offset + written
+
+
+def _address(view, skip: int) -> int:
+    """Where byte `skip` of `view` sits in memory."""
+    import numpy as np
+
+    return np.frombuffer(view, np.uint8).ctypes.data + skip
+
+
 class StreamedFile:
     """An atomic write in pieces. put(offset, data) writes a piece of a temporary file beside
     `target`, and a thread syncs it to disk while the caller goes on; commit() syncs the rest and
     renames the file onto `target`. So the sync overlaps the work that makes the pieces: on the
     bench machine's disk a sync costs 1.2 ms per MB, 0.08 s of a cube-map bake's 67 MB. Leaving
-    the `with` block without commit() (an error) removes the temporary file.
+    the `with` block without commit() (an error) removes the temporary file. A piece made in
+    buffer(shape, dtype, offset) goes to the disk directly where the file system allows it.
 
         with StreamedFile("sky.ktx2") as file:
             file.put(4096, first_piece)
@@ -77,6 +96,8 @@ class StreamedFile:
     def __init__(self, target):
         self.target = Path(target)
         self._fd, self._tmp = _temp_beside(self.target)
+        self._direct_fd: int | None = None  # opened on the first direct write; -1 where refused
+        self.direct_bytes = 0  # written past the page cache
         self._pieces: list[tuple[int, int]] = []
         self._unsynced = self._stopping = False
         self._error: OSError | None = None
@@ -84,18 +105,54 @@ class StreamedFile:
         self._syncer = threading.Thread(target=self._sync_loop, name="envbake-sync", daemon=True)
         self._syncer.start()
 
+    @staticmethod
+    def buffer(shape, dtype, offset: int):
+        """An empty array for the piece that will go at `offset`, placed in memory so that put()
+        can write it directly (its pages line up with the file's)."""
+        import numpy as np
+
+        dtype = np.dtype(dtype)
+        nbytes = int(np.prod(shape)) * dtype.itemsize
+        raw = np.empty(nbytes + DIRECT_ALIGN, np.uint8)
+        start = (offset - raw.ctypes.data) % DIRECT_ALIGN
+        if start % dtype.itemsize:  # an offset the dtype cannot sit at: an ordinary array
+            start = (-raw.ctypes.data) % dtype.itemsize
+        return raw[start:start + nbytes].view(dtype).reshape(shape)
+
     def put(self, offset: int, data) -> int:
         """Write `data` at `offset`; returns where it ends."""
         view = memoryview(data).cast("B")
-        start = offset
-        while view:
-            written = os.pwrite(self._fd, view, offset)
-            view, offset = view[written:], offset + written
-        self._pieces.append((start, offset))
+        end = offset + len(view)
+        first = -(-offset // DIRECT_ALIGN) * DIRECT_ALIGN  # the whole pages inside the piece
+        last = end // DIRECT_ALIGN * DIRECT_ALIGN
+        if last - first >= DIRECT_MIN and _address(view, first - offset) % DIRECT_ALIGN == 0 \
+                and self._write_direct(view[first - offset:last - offset], first):
+            _pwrite(self._fd, view[:first - offset], offset)
+            _pwrite(self._fd, view[last - offset:], last)
+        else:
+            _pwrite(self._fd, view, offset)
+        self._pieces.append((offset, end))
         with self._wake:
             self._unsynced = True
             self._wake.notify()
-        return offset
+        return end
+
+    def _write_direct(self, view, offset: int) -> bool:
+        """Write whole pages past the page cache; False (nothing lost) where the system or the
+        file system refuses it, and the caller writes them as usual."""
+        if self._direct_fd is None:
+            try:
+                self._direct_fd = os.open(self._tmp, os.O_WRONLY | os.O_DIRECT)
+            except (AttributeError, OSError):  # no O_DIRECT (macOS), or a file system without it (tmpfs)
+                self._direct_fd = -1
+        if self._direct_fd < 0:
+            return False
+        try:
+            _pwrite(self._direct_fd, view, offset)
+        except OSError:  # e.g. EINVAL: the device wants a larger alignment
+            return False
+        self.direct_bytes += len(view)
+        return True
 
     def holds(self, offset: int, length: int) -> bool:
         """Whether put() has written all of [offset, offset + length)."""
@@ -136,6 +193,9 @@ class StreamedFile:
         self._syncer.join()
 
     def _close(self) -> None:
+        if self._direct_fd is not None and self._direct_fd >= 0:
+            os.close(self._direct_fd)
+            self._direct_fd = None
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None

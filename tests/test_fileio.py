@@ -43,3 +43,55 @@ def test_a_failed_block_leaves_the_old_target_and_no_temporary(tmp_path):
             raise RuntimeError("the bake failed")
     assert target.read_bytes() == b"old"
     assert [p.name for p in tmp_path.iterdir()] == ["out.bin"]
+
+
+def _direct_io_works(folder) -> bool:
+    """Whether this file system takes O_DIRECT writes (ext4 does; tmpfs does not)."""
+    import mmap
+
+    path = folder / "probe"
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_DIRECT, 0o644)
+    except (AttributeError, OSError):
+        return False
+    try:
+        os.pwrite(fd, mmap.mmap(-1, 4096), 0)
+        return True
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+        path.unlink()
+
+
+def test_pieces_in_buffers_go_to_the_disk_directly(tmp_path):
+    """A piece made in StreamedFile.buffer at its offset (an odd one, as KTX2's level 0 has) is
+    written past the page cache where the file system allows it, its unaligned ends as usual; a
+    piece anywhere else in memory is written as usual. The bytes are the same either way."""
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    head = os.urandom(16777688)  # where a 1024² rgba16f cube's level 0 starts
+    with StreamedFile(tmp_path / "out.bin") as file:
+        faces = file.buffer((2, 1024, 1024, 4), np.float16, len(head))
+        faces[...] = rng.standard_normal(faces.shape)
+        plain = rng.standard_normal((1 << 19, 4)).astype(np.float16)
+        file.put(0, head)
+        for face in (1, 0):
+            file.put(len(head) + face * faces[face].nbytes, faces[face])
+        file.put(len(head) + faces.nbytes + 1, plain)
+        assert file.direct_bytes == (2 * (faces[0].nbytes - 4096) if _direct_io_works(tmp_path) else 0)
+        file.commit()
+    got = (tmp_path / "out.bin").read_bytes()
+    assert got == head + faces.tobytes() + b"\0" + plain.tobytes()
+
+
+def test_buffer_keeps_its_dtype_aligned(tmp_path):
+    import numpy as np
+
+    with StreamedFile(tmp_path / "out.bin") as file:
+        for offset in (0, 8, 472, 4095, 16777688):
+            a = file.buffer((3, 5, 4), np.float32, offset)
+            assert a.shape == (3, 5, 4) and a.flags.c_contiguous and a.ctypes.data % 4 == 0
+            if offset % 4 == 0:
+                assert (a.ctypes.data - offset) % 4096 == 0
