@@ -75,7 +75,7 @@ inline float atan2_poly(float y, float x)
     return y < 0.0f ? -a : a;
 }
 
-inline float8 abs8(float8 x) { return x < 0.0f ? -x : x; }
+inline float8 abs8(float8 x) { return as_float8(as_uint8(x) & 0x7fffffffu); }  /* clear the sign bit: one AND */
 
 /* atan2 of float8 lanes: ATAN01 with octant reduction, in plain arithmetic (vector ?: per lane). */
 inline float8 atan2_8(float8 y, float8 x)

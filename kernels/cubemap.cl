@@ -172,10 +172,8 @@ __kernel void resample_to_cube(__global const float4 *src, int w, int h, int m, 
     for (int q = 0; q < 4; ++q) { \
         int r = r0.s##L + q; \
         r = (r < 0 ? 0 : (r > h - 1 ? h - 1 : r)) * w; \
-        float4 v0 = img[r + cols[0].s##L], v1 = img[r + cols[1].s##L], v2 = img[r + cols[2].s##L]; \
-        float4 v3 = img[r + cols[3].s##L]; \
-        strip += wq[q].s##L * (wx[0].s##L * v0 + wx[1].s##L * v1 + wx[2].s##L * v2 + wx[3].s##L * v3) \
-               + wd[q].s##L * (wm[0].s##L * v0 + wm[1].s##L * v1 + wm[2].s##L * v2 + wm[3].s##L * v3); } \
+        strip += wp[q][0].s##L * img[r + cols[0].s##L] + wp[q][1].s##L * img[r + cols[1].s##L] \
+               + wp[q][2].s##L * img[r + cols[2].s##L] + wp[q][3].s##L * img[r + cols[3].s##L]; } \
     acc##L += strip; }
 
 /* k x k bilinear taps whose pixels all lie in a window of 3 rows x C columns (C = 4 or 6, from r0,
@@ -249,8 +247,8 @@ inline float8 hat_moment8(float8 t)
 /* The unit hat max(0, 1 - |t|). */
 inline float8 hat8(float8 t)
 {
-    t = abs8(t);
-    return t < 1.0f ? 1.0f - t : (float8)(0.0f);
+    t = 1.0f - abs8(t);
+    return t > 0.0f ? t : (float8)(0.0f);  /* a max, without the call fmax would be on PoCL */
 }
 
 /* The k x k lookups of eight texels at pixel positions (cx, cy) + J (os, ot), for J the Jacobian
@@ -382,6 +380,10 @@ inline void resample_row8(__global const float4 *img, int w, int h, int n, int k
                     wd[q] = slope * (hat8(y1 - centre) - hat8(y0 - centre)) * wrow;
                 }
                 r0 += cy_i;
+                float8 wp[4][4];  /* each pixel's weight, all eight lanes at once: the side faces 10 % faster */
+                for (int q = 0; q < 4; ++q)
+                    for (int c = 0; c < 4; ++c)
+                        wp[q][c] = wq[q] * wx[c] + wd[q] * wm[c];
                 LANE_STRIP(0) LANE_STRIP(1) LANE_STRIP(2) LANE_STRIP(3)
                 LANE_STRIP(4) LANE_STRIP(5) LANE_STRIP(6) LANE_STRIP(7)
                 wsum += wstrip;
@@ -432,10 +434,21 @@ __kernel void resample_equirect8(__global const float4 *img, int w, int h, int n
     }
     if (mip1) {
         int half_n = n >> 1;
+        float w[2][8];  /* texel_weight of the 2 x 8 texels; past EXACT_WEIGHTS_MAX eight rsqrt at once */
+        for (int r = 0; r < 2; ++r) {
+            if (n > EXACT_WEIGHTS_MAX) {
+                float inv = 2.0f / (float)n, tc = ((float)(2 * j2 + r) + 0.5f) * inv - 1.0f;
+                float8 sc = ((float8)(0.0f, 1.0f, 2.0f, 3.0f, 4.0f, 5.0f, 6.0f, 7.0f) + ((float)i0 + 0.5f)) * inv - 1.0f;
+                float8 r2 = 1.0f + sc * sc + tc * tc;
+                vstore8(rsqrt(r2 * r2 * r2), 0, w[r]);
+            } else {
+                for (int l = 0; l < 8; ++l)
+                    w[r][l] = texel_weight(n, i0 + l, 2 * j2 + r);
+            }
+        }
         for (int q = 0; q < 4; ++q) {
             int i = (i0 >> 1) + q;
-            float w00 = texel_weight(n, 2 * i, 2 * j2), w10 = texel_weight(n, 2 * i + 1, 2 * j2);
-            float w01 = texel_weight(n, 2 * i, 2 * j2 + 1), w11 = texel_weight(n, 2 * i + 1, 2 * j2 + 1);
+            float w00 = w[0][2 * q], w10 = w[0][2 * q + 1], w01 = w[1][2 * q], w11 = w[1][2 * q + 1];
             float wsum = w00 + w10 + w01 + w11;
             level1[((size_t)face * half_n + j2) * half_n + i] =
                 (w00 * mean[0][2 * q] + w10 * mean[0][2 * q + 1] + w01 * mean[1][2 * q] + w11 * mean[1][2 * q + 1]) / wsum;
