@@ -1,9 +1,11 @@
 /* hdri.cl — the decoded RGB image -> the RGBA float32 source every stage samples (host: envbake/hdri.py). */
 
 /* NaN and negatives (-Inf too) become 0 and +Inf becomes inf_value, lane by lane; the counters
- * go up by one per NaN, negative and +Inf (relational results are -1 for true). */
+ * go up by one per NaN, negative and +Inf (relational results are -1 for true). NaN and +Inf by
+ * their bits: PoCL calls isnan and isinf out of line. */
 #define CLEAN(T, IT, v, n) { \
-    IT is_nan = isnan(v), is_neg = (v) < (T)(0.0f), is_pinf = isinf(v) & ((v) > (T)(0.0f)); \
+    IT mag = as_##IT(v) & 0x7fffffff; \
+    IT is_nan = mag > 0x7f800000, is_neg = (v) < (T)(0.0f), is_pinf = as_##IT(v) == 0x7f800000; \
     n[0] -= is_nan; n[1] -= is_neg; n[2] -= is_pinf; \
     v = is_pinf ? (T)(inf_value) : ((is_nan | is_neg) ? (T)(0.0f) : v); }
 
