@@ -189,14 +189,15 @@ __kernel void resample_to_cube(__global const float4 *src, int w, int h, int m, 
 #define WINDOW_TAPS(C) { \
     WROW##C(0) WROW##C(1) WROW##C(2) \
     float8 x_org = cx_f - convert_float8(c0), y_org = cy_f - convert_float8(r0); \
+    float8 dx = jux * step, dy = jvx * step, dw = gs * step;  /* from one lookup of a row to the next */ \
     for (int b = 0; b < k; ++b) { \
         float ot = first + (float)b * step; \
-        float8 x_row = x_org + juy * ot, y_row = y_org + jvy * ot, w_row = 1.0f + gt * ot; \
+        float8 x = x_org + juy * ot + jux * first, y = y_org + jvy * ot + jvx * first; \
+        float8 wgt = 1.0f + gt * ot + gs * first; \
         for (int a = 0; a < k; ++a) { \
-            float os = first + (float)a * step; \
-            float8 x = x_row + jux * os, y = y_row + jvx * os, wgt = w_row + gs * os; \
             HX##C \
-            { WADD##C(0) WADD##C(1) WADD##C(2) } } } \
+            { WADD##C(0) WADD##C(1) WADD##C(2) } \
+            x += dx; y += dy; wgt += dw; } } \
     wsum = (float)(k * k);  /* the offsets are symmetric: the tilt terms sum to 0 */ \
     int8 win_cols[C]; \
     for (int c = 0; c < C; ++c) { \
