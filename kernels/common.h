@@ -169,12 +169,19 @@ inline float triangle_solid_angle(float3 a, float3 b, float3 c)
 
 /* float32 -> the half bits a file stores at dst[4 i .. 4 i + 3]: NaN -> 0 and clamped to +-65504
  * first (a file never gets an Inf), then round to nearest even (what numpy's astype(float16) does).
- * vstore_half is core OpenCL C: no cl_khr_fp16 needed. */
+ * In integer arithmetic (F. Giesen's float_to_half_fast3_rtne), inline: PoCL calls vstore_half
+ * and isnan out of line. dst + 4 i must be 8-byte aligned. */
 inline void store_half4(float4 v, size_t i, __global half *dst)
 {
-    v = isnan(v) ? (float4)(0.0f) : v;
-    v = v < -65504.0f ? (float4)(-65504.0f) : (v > 65504.0f ? (float4)(65504.0f) : v);
-    vstore_half4_rte(v, i, dst);
+    uint4 bits = as_uint4(v), mag = bits & 0x7fffffffu;
+    int4 nan = mag > 0x7f800000u;
+    uint4 sign = nan ? (uint4)(0u) : (bits >> 16) & 0x8000u;
+    mag = nan ? (uint4)(0u) : (mag > 0x477fe000u ? (uint4)(0x477fe000u) : mag);
+    /* normal halves: rebias the exponent (15 - 127) and round the 13 dropped bits to even;
+     * below 2^-14 the float adder rounds the subnormal's bits into place against 0.5 */
+    uint4 normal = (mag + 0xc8000fffu + ((mag >> 13) & 1u)) >> 13;
+    uint4 subnormal = as_uint4(as_float4(mag) + 0.5f) - 0x3f000000u;
+    ((__global ushort4 *)dst)[i] = convert_ushort4((mag < 0x38800000u ? subnormal : normal) | sign);
 }
 
 /* Exact solid angle of texel (i, j) of an n-face (the same on every face). */
