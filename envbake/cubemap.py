@@ -74,15 +74,17 @@ def cubemap(source, output, options: CubemapOptions = CUBEMAP_DEFAULTS,
     count = int(math.log2(n)) + 1 if options.mips else 1
     shapes = Texture("cube", [np.broadcast_to(np.float16(0), (6, n >> i, n >> i, 4)) for i in range(count)],
                      options.format)
-    level0 = ktx2.level_offsets(shapes)[0]
+    offsets = ktx2.level_offsets(shapes)
     with StreamedFile(output) as file:
-        def put_face(face: int, texels: np.ndarray):
+        def put_face(level: int, face: int, texels: np.ndarray):
             data = formats.encode(options.format, texels)
-            file.put(level0 + face * data.nbytes, data)
+            file.put(offsets[level] + face * data.nbytes, data)
 
-        # level 0 in memory laid out as in the file, so that its faces can go to the disk directly
-        out0 = file.buffer(shapes.levels[0].shape, np.float16, level0)
-        levels = bake(env, n, on_face=put_face, out0=out0, **bake_options)
+        def alloc(level: int, shape, dtype) -> np.ndarray:
+            # laid out in memory as in the file, so that the faces go to the disk directly
+            return file.buffer(shape, dtype, offsets[level])
+
+        levels = bake(env, n, on_face=put_face, alloc=alloc, **bake_options)
         _drop_pixels(env, source)
         return write(env, levels, output, options, file=file)
 
@@ -113,14 +115,15 @@ def write(env: Environment, levels: list[np.ndarray], output, options: CubemapOp
 
 def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.0,
          device: str | None = None, progress: Progress | None = None, half: bool = False,
-         on_face: Callable[[int, np.ndarray], None] | None = None,
-         out0: np.ndarray | None = None) -> list[np.ndarray]:
+         on_face: Callable[[int, int, np.ndarray], None] | None = None,
+         alloc: Callable[[int, tuple, type], np.ndarray] | None = None) -> list[np.ndarray]:
     """Cube levels (6, n, n, 4) float32 of `env`: level 0 of size `face_size`, then the mip chain.
     With `half`, level 0 comes back as float16, as a half format stores it (NaN -> 0, clamped to
-    +-65504); the mips are still made from its float32 texels. `on_face(face, texels)` is called
-    with each face of level 0, in order, as soon as the device has it (to write it out while the
-    rest bakes). `out0`: where level 0 goes when the kernel makes it directly (a C-contiguous array
-    of its shape and dtype), else a new array."""
+    +-65504); the mips are still made from its float32 texels. `on_face(level, face, texels)` is
+    called with each face of level 0 as soon as the device has it, in order, to write it out while
+    the rest bakes; with `half`, also with the faces of level 1 in half where the kernel makes them
+    (levels[1] is still float32). `alloc(level, shape, dtype)` gives the C-contiguous arrays those
+    faces are made in (default: new ones)."""
     rt = runtime.get(device)
     c, s = math.cos(math.radians(rotate)), math.sin(math.radians(rotate))
     # Bake level 0 at a size where k stays small, then filter down to the size asked for.
@@ -138,23 +141,32 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
     if m == 0 and n >= LANES_MIN_FACE:
         # eight texels of a row per work-item, in float8 lanes, two rows at a time with their level 1
         top = n == face_size
-        shape, dtype = (6, n, n, 4), np.dtype(np.float16 if half and top else np.float32)
-        fits = top and out0 is not None and out0.shape == shape and out0.dtype == dtype and out0.flags.c_contiguous
-        level = out0 if fits else np.empty(shape, dtype)
-        level1 = np.empty((6, n // 2, n // 2, 4) if count > 1 or not top else (4,), np.float32)
+        alloc = alloc or _new
+        shape1 = (6, n // 2, n // 2, 4)
+        level = (alloc if top else _new)(0, (6, n, n, 4), np.float16 if half and top else np.float32)
+        level1 = np.empty(shape1 if count > 1 or not top else (4,), np.float32)
+        # a half file's level 1 comes from the kernel too (no pass to convert it at the end)
+        level1_half = _new(1, shape1, np.float16) if top and on_face and half and count > 1 else \
+            np.empty(4, np.float16)
         out, out1, src = rt.wrap(level, writable=True), rt.wrap(level1, writable=True), rt.wrap(image)
-        held += [level, level1]
+        out1_half = rt.wrap(level1_half, writable=True)
+        held += [level, level1, level1_half]
+        mip1 = (1 if level1.ndim == 4 else 0) | (2 if level1_half.ndim == 4 else 0)
         reads = []
         for face in range(6):  # a launch a face, each read back before the next bakes
             rt.run("resample_equirect8", (n // 8, n // 2, 1), src, np.int32(w), np.int32(h), np.int32(n),
                    np.int32(k), np.float32(c), np.float32(s), out, np.int32(level.dtype == np.float16), out1,
-                   np.int32(level1.ndim == 4), np.int32(face), local_size=(min(8, n // 8), 8, 1))
+                   out1_half, np.int32(mip1), np.int32(face), local_size=(min(8, n // 8), 8, 1))
             if top and on_face:
                 reads.append(rt.read(out, level[face], offset=face * level[face].nbytes))
         try:
             for face, read in enumerate(reads):
                 read.wait()
-                on_face(face, level[face])
+                on_face(0, face, level[face])
+            if mip1 & 2:
+                rt.to_host(out1_half, out=level1_half)
+                for face in range(6):
+                    on_face(1, face, level1_half[face])
         except BaseException:
             rt.finish()  # the faces still queued write into `held`: let them land before it goes
             raise
@@ -178,7 +190,7 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
             levels.append(rt.to_host(out, out=level))
             if on_face and len(levels) == 1:
                 for face in range(6):
-                    on_face(face, levels[0][face])
+                    on_face(0, face, levels[0][face])
         done += 1
         if progress:
             progress(done, total)
@@ -190,6 +202,10 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
         rt.run("cube_downsample", (n // 2, n // 2, 1), out, np.int32(n), next_out,
                local_size=runtime.face_tile(n // 2))
         out, n = next_out, n // 2
+
+
+def _new(level: int, shape, dtype) -> np.ndarray:
+    return np.empty(shape, dtype)
 
 
 def _supersampling(env: Environment, face_size: int) -> tuple[int, int]:

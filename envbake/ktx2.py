@@ -49,12 +49,19 @@ def encode(texture: Texture, zstd_level: int | None = None) -> bytes:
     return b"".join(_file_parts(texture, zstd_level))
 
 
-def _file_parts(texture: Texture, zstd_level: int | None) -> list:
-    """The KTX 2.0 file as a list of byte chunks in file order (header, index, DFD, KVD, levels)."""
+def _file_parts(texture: Texture, zstd_level: int | None, held=None) -> list:
+    """The KTX 2.0 file as a list of byte chunks in file order (header, index, DFD, KVD, levels).
+    `held(offset, size)`: whether the file already holds those bytes; such a level (uncompressed
+    only) is not encoded, and stands in the list as its size."""
     fmt = FORMATS[texture.format]
     layout = _Layout.of(texture)
-    level_data = [texels.encode(texture.format, level) for level in texture.levels]
-    uncompressed = [len(d) for d in level_data]
+    if held is not None and zstd_level is None:
+        sizes = [level.size // fmt.channels * fmt.bytes_per_texel for level in texture.levels]
+        level_data = [size if held(offset, size) else texels.encode(texture.format, level)
+                      for level, offset, size in zip(texture.levels, level_offsets(texture), sizes)]
+    else:
+        level_data = [texels.encode(texture.format, level) for level in texture.levels]
+    uncompressed = [_size(d) for d in level_data]
     scheme = 0
     if zstd_level is not None:
         import zstandard
@@ -70,19 +77,23 @@ def _file_parts(texture: Texture, zstd_level: int | None) -> list:
     kvd_offset = dfd_offset + len(dfd)
     end = kvd_offset + len(kvd)
 
-    offsets = _level_offsets(end, [len(d) for d in level_data], _alignment(fmt) if scheme == 0 else 1)
+    offsets = _level_offsets(end, [_size(d) for d in level_data], _alignment(fmt) if scheme == 0 else 1)
     body, position = [], end
     for i in reversed(range(level_count)):
         body.append(b"\0" * (offsets[i] - position))
         body.append(level_data[i])
-        position = offsets[i] + len(level_data[i])
+        position = offsets[i] + _size(level_data[i])
 
     header = struct.pack("<12s9I4I2Q", KTX2_IDENTIFIER, fmt.vk_format, _type_size(texture.format),
                          layout.width, layout.height, layout.depth, 0, texture.faces, level_count, scheme,
                          dfd_offset, len(dfd), kvd_offset, len(kvd), 0, 0)
-    index = b"".join(struct.pack("<3Q", offsets[i], len(level_data[i]), uncompressed[i])
+    index = b"".join(struct.pack("<3Q", offsets[i], _size(level_data[i]), uncompressed[i])
                      for i in range(level_count))
     return [header + index + dfd + kvd] + body
+
+
+def _size(part) -> int:
+    return part if isinstance(part, int) else len(part)
 
 
 def _dfd_offset(level_count: int) -> int:
@@ -118,12 +129,11 @@ def write(path, texture: Texture, zstd_level: int | None = None, file: StreamedF
     """Write `texture` to `path` as KTX 2.0 (atomically: temp file beside it, then rename). With
     `file`, a StreamedFile for `path` that already holds some of the texels (at level_offsets), the
     rest of the file goes into it and it is committed."""
-    parts = _file_parts(texture, zstd_level)
     if file is None:
-        return write_bytes(path, parts)
+        return write_bytes(path, _file_parts(texture, zstd_level))
     position = 0
-    for part in parts:
-        size = memoryview(part).nbytes
+    for part in _file_parts(texture, zstd_level, held=file.holds):
+        size = part if isinstance(part, int) else memoryview(part).nbytes
         if not file.holds(position, size):
             file.put(position, part)
         position += size

@@ -413,13 +413,14 @@ inline float texel_weight(int n, int i, int j)
 }
 
 /* Rows 2 j2 and 2 j2 + 1, texels i0..i0 + 7, of level 0 (float4, or with level0_half the rgba16f
- * bits), and with mip1 != 0 their four texels of level 1, as cube_downsample makes them: the
- * level 0 of a full-size half file is never held in float32 (100 MB at 1024², and a pass to
- * convert it). Global size (n / 8, n / 2, faces) from face face0 (a face a launch, so that each
- * can be written out while the next bakes), n a multiple of 8. */
+ * bits), and their four texels of level 1 as cube_downsample makes them: as float4 in level1 with
+ * mip1 & 1, as rgba16f bits in level1_half with mip1 & 2. So the level 0 of a full-size half file
+ * is never held in float32 (100 MB at 1024², and a pass to convert it), nor is its level 1
+ * converted after. Global size (n / 8, n / 2, faces) from face face0 (a face a launch, so that
+ * each can be written out while the next bakes), n a multiple of 8. */
 __kernel void resample_equirect8(__global const float4 *img, int w, int h, int n, int k,
                                  float cos_r, float sin_r, __global float4 *out, int level0_half,
-                                 __global float4 *level1, int mip1, int face0)
+                                 __global float4 *level1, __global half *level1_half, int mip1, int face0)
 {
     int i0 = 8 * get_global_id(0), j2 = get_global_id(1), face = face0 + get_global_id(2);
     float4 mean[2][8];
@@ -451,8 +452,13 @@ __kernel void resample_equirect8(__global const float4 *img, int w, int h, int n
             int i = (i0 >> 1) + q;
             float w00 = w[0][2 * q], w10 = w[0][2 * q + 1], w01 = w[1][2 * q], w11 = w[1][2 * q + 1];
             float wsum = w00 + w10 + w01 + w11;
-            level1[((size_t)face * half_n + j2) * half_n + i] =
-                (w00 * mean[0][2 * q] + w10 * mean[0][2 * q + 1] + w01 * mean[1][2 * q] + w11 * mean[1][2 * q + 1]) / wsum;
+            float4 mean1 = (w00 * mean[0][2 * q] + w10 * mean[0][2 * q + 1] + w01 * mean[1][2 * q]
+                            + w11 * mean[1][2 * q + 1]) / wsum;
+            size_t at = ((size_t)face * half_n + j2) * half_n + i;
+            if (mip1 & 1)
+                level1[at] = mean1;
+            if (mip1 & 2)
+                store_half4(mean1, at, level1_half);
         }
     }
 }

@@ -280,7 +280,8 @@ def test_float8_kernel_polar_faces_sum_the_lookups_of_the_scalar_kernel():
 def test_float8_kernel_level0_half_and_level1(n):
     """resample_equirect8 writes level 0 as the bits formats.to_half gives its float32 texels (over
     65504 clamped, never Inf) and makes level 1 itself: each texel the solid-angle weighted mean
-    of its four children, which cube_downsample from the float32 level 0 must reproduce."""
+    of its four children, which cube_downsample from the float32 level 0 must reproduce, and for a
+    streamed file its half bits too."""
     from envbake import formats, runtime
 
     img = _textured_sky(4 * n)
@@ -298,6 +299,16 @@ def test_float8_kernel_level0_half_and_level1(n):
     level1 = rt.empty(6 * (n // 2) ** 2 * 16)
     rt.run("cube_downsample", (n // 2, n // 2, 1), rt.to_device(floats[0]), np.int32(n), level1)
     np.testing.assert_allclose(floats[1], rt.to_host(level1, (6, n // 2, n // 2, 4)), rtol=1e-6)
+    # handed out a face at a time (a streamed file), level 1 comes as the half bits of its float32
+    faces = {}
+    streamed = cubemap.bake(env, n, half=True, on_face=lambda level, face, texels: faces.setdefault(
+        (level, face), texels.copy()))
+    assert sorted(faces) == [(level, face) for level in (0, 1) for face in range(6)]
+    for face in range(6):
+        np.testing.assert_array_equal(faces[0, face].view(np.uint16), halves[0][face].view(np.uint16))
+        np.testing.assert_array_equal(faces[1, face].view(np.uint16), formats.to_half(floats[1][face]).view(np.uint16))
+    for a, b in zip(streamed[1:], floats[1:]):
+        np.testing.assert_array_equal(a, b)
     # and a bake at twice the size, filtered down, also goes through the kernel's level 1
     assert len(cubemap.bake(env, n // 2, mips=False)) == 1
 
@@ -321,10 +332,10 @@ def test_streamed_ktx2_failing_midway_leaves_the_old_file(tmp_path, monkeypatch)
     real_bake = cubemap.bake
 
     def failing_bake(*args, on_face=None, **kw):
-        def two_faces(face, texels):
+        def two_faces(level, face, texels):
             if face == 2:
                 raise RuntimeError("device lost")
-            on_face(face, texels)
+            on_face(level, face, texels)
         return real_bake(*args, on_face=two_faces, **kw)
 
     monkeypatch.setattr(cubemap, "bake", failing_bake)

@@ -505,7 +505,7 @@ def test_level_offsets_from_shapes_alone(fmt, shape_key):
     assert ktx2.level_offsets(placeholders) == index
 
 
-def test_write_in_pieces_gives_the_same_bytes(tmp_path):
+def test_write_in_pieces_gives_the_same_bytes(tmp_path, monkeypatch):
     """A StreamedFile that already holds level 0's faces (put out of order) takes the rest of the
     file from write(), which skips what is held: the same bytes as the plain write."""
     from envbake.fileio import StreamedFile
@@ -518,6 +518,10 @@ def test_write_in_pieces_gives_the_same_bytes(tmp_path):
             data = formats.encode("rgba16f", tex.levels[0][face])
             file.put(start + face * data.nbytes, data)
         assert file.holds(start, 6 * data.nbytes) and not file.holds(0, 80)
+        encoded = []
+        real_encode = formats.encode
+        monkeypatch.setattr(formats, "encode", lambda name, a: encoded.append(a.shape) or real_encode(name, a))
         ktx2.write(path, tex, file=file)
+    assert tex.levels[0].shape not in encoded and len(encoded) == len(tex.levels) - 1  # held: not encoded
     assert path.read_bytes() == ktx2.encode(tex)
     assert [p.name for p in tmp_path.iterdir()] == ["sky.ktx2"]
