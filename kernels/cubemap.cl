@@ -176,16 +176,19 @@ __kernel void resample_to_cube(__global const float4 *src, int w, int h, int m, 
                + wp[q][2].s##L * img[r + cols[2].s##L] + wp[q][3].s##L * img[r + cols[3].s##L]; } \
     acc##L += strip; }
 
-/* k x k bilinear taps whose pixels all lie in a window of 3 rows x C columns (C = 4 or 6, from r0,
+/* k x k bilinear taps whose pixels all lie in a window of 3 rows x C columns (C = 4, 6 or 8, from r0,
  * c0 relative to the centre pixel cx_i, cy_i): each tap adds its bilinear weights to the window's,
  * and the pixels are read once at the end (3 C reads a texel, where the taps would make 4 k^2). */
 #define WROW4(q) float8 w##q##0 = 0.0f, w##q##1 = 0.0f, w##q##2 = 0.0f, w##q##3 = 0.0f;
 #define WROW6(q) WROW4(q) float8 w##q##4 = 0.0f, w##q##5 = 0.0f;
+#define WROW8(q) WROW6(q) float8 w##q##6 = 0.0f, w##q##7 = 0.0f;
 #define WADD4(q) float8 hy##q = hat8(y - (float)q) * wgt; \
     w##q##0 += hy##q * hx0; w##q##1 += hy##q * hx1; w##q##2 += hy##q * hx2; w##q##3 += hy##q * hx3;
 #define WADD6(q) WADD4(q) w##q##4 += hy##q * hx4; w##q##5 += hy##q * hx5;
+#define WADD8(q) WADD6(q) w##q##6 += hy##q * hx6; w##q##7 += hy##q * hx7;
 #define HX4 float8 hx0 = hat8(x), hx1 = hat8(x - 1.0f), hx2 = hat8(x - 2.0f), hx3 = hat8(x - 3.0f);
 #define HX6 HX4 float8 hx4 = hat8(x - 4.0f), hx5 = hat8(x - 5.0f);
+#define HX8 HX6 float8 hx6 = hat8(x - 6.0f), hx7 = hat8(x - 7.0f);
 #define WINDOW_TAPS(C) { \
     WROW##C(0) WROW##C(1) WROW##C(2) \
     float8 x_org = cx_f - convert_float8(c0), y_org = cy_f - convert_float8(r0); \
@@ -211,6 +214,8 @@ __kernel void resample_to_cube(__global const float4 *src, int w, int h, int m, 
          + (w##q##2).s##L * img[r + win_cols[2].s##L] + (w##q##3).s##L * img[r + win_cols[3].s##L];
 #define WIN_ROW6(L, q) WIN_ROW4(L, q) \
     sum += (w##q##4).s##L * img[r + win_cols[4].s##L] + (w##q##5).s##L * img[r + win_cols[5].s##L];
+#define WIN_ROW8(L, q) WIN_ROW6(L, q) \
+    sum += (w##q##6).s##L * img[r + win_cols[6].s##L] + (w##q##7).s##L * img[r + win_cols[7].s##L];
 #define WIN_ROW(L, q, C) { \
     int r = win_r0.s##L + q; \
     r = (r < 0 ? 0 : (r > h - 1 ? h - 1 : r)) * w; \
@@ -255,8 +260,9 @@ inline float8 hat8(float8 t)
 /* The k x k lookups of eight texels at pixel positions (cx, cy) + J (os, ot), for J the Jacobian
  * (jux juy; jvx jvy) and (os, ot) the sub-texel offsets, weighted 1 + gs os + gt ot, into
  * mean[0..7]: the polar faces, and side-face footprints over 2 pixels tall. Where the taps of all
- * eight stay in 3 x 4 (or 3 x 6) pixels, the window way (WINDOW_TAPS): the polar faces of a 1024²
- * bake from 4096 x 2048 in 0.069 s each against 0.091 s, the same sums in another order. */
+ * eight stay in 3 x 4, 3 x 6 or 3 x 8 pixels (85 % of the polar faces' groups at 1024² from
+ * 4096 x 2048; 4-row windows for the rest gained 2 %), the window way (WINDOW_TAPS): the same sums
+ * in another order, the polar faces of that bake in 0.069 s each against 0.091 s by lookups. */
 inline void affine_taps8(__global const float4 *img, int w, int h, int k, float inv, float8 cx, float8 cy,
                          float8 jux, float8 juy, float8 jvx, float8 jvy, float8 gs, float8 gt, float4 *mean)
 {
@@ -274,6 +280,8 @@ inline void affine_taps8(__global const float4 *img, int w, int h, int k, float 
         WINDOW_TAPS(4)
     else if (rows <= 1.0f && cols <= 4.0f)
         WINDOW_TAPS(6)
+    else if (rows <= 1.0f && cols <= 6.0f)
+        WINDOW_TAPS(8)
     else {
         for (int b = 0; b < k; ++b) {
             float ot = first + (float)b * step;
