@@ -80,9 +80,9 @@ def cubemap(source, output, options: CubemapOptions = CUBEMAP_DEFAULTS,
             data = formats.encode(options.format, texels)
             file.put(offsets[level] + face * data.nbytes, data)
 
-        def alloc(level: int, shape, dtype) -> np.ndarray:
-            # laid out in memory as in the file, so that the faces go to the disk directly
-            return file.buffer(shape, dtype, offsets[level])
+        def alloc(shape, dtype) -> np.ndarray:
+            # level 0 laid out in memory as in the file, so that its faces go to the disk directly
+            return file.buffer(shape, dtype, offsets[0])
 
         levels = bake(env, n, on_face=put_face, alloc=alloc, **bake_options)
         _drop_pixels(env, source)
@@ -116,14 +116,14 @@ def write(env: Environment, levels: list[np.ndarray], output, options: CubemapOp
 def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.0,
          device: str | None = None, progress: Progress | None = None, half: bool = False,
          on_face: Callable[[int, int, np.ndarray], None] | None = None,
-         alloc: Callable[[int, tuple, type], np.ndarray] | None = None) -> list[np.ndarray]:
+         alloc: Callable[[tuple, type], np.ndarray] | None = None) -> list[np.ndarray]:
     """Cube levels (6, n, n, 4) float32 of `env`: level 0 of size `face_size`, then the mip chain.
     With `half`, level 0 comes back as float16, as a half format stores it (NaN -> 0, clamped to
     +-65504); the mips are still made from its float32 texels. `on_face(level, face, texels)` is
     called with each face of level 0 as soon as the device has it, in order, to write it out while
     the rest bakes; with `half`, also with the faces of level 1 in half where the kernel makes them
-    (levels[1] is still float32). `alloc(level, shape, dtype)` gives the C-contiguous arrays those
-    faces are made in (default: new ones)."""
+    (levels[1] is still float32). `alloc(shape, dtype)` gives the C-contiguous array the kernel
+    makes level 0 in (default: np.empty)."""
     rt = runtime.get(device)
     c, s = math.cos(math.radians(rotate)), math.sin(math.radians(rotate))
     # Bake level 0 at a size where k stays small, then filter down to the size asked for.
@@ -141,13 +141,11 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
     if m == 0 and n >= LANES_MIN_FACE:
         # eight texels of a row per work-item, in float8 lanes, two rows at a time with their level 1
         top = n == face_size
-        alloc = alloc or _new
         shape1 = (6, n // 2, n // 2, 4)
-        level = (alloc if top else _new)(0, (6, n, n, 4), np.float16 if half and top else np.float32)
+        level = (alloc if top and alloc else np.empty)((6, n, n, 4), np.float16 if half and top else np.float32)
         level1 = np.empty(shape1 if count > 1 or not top else (4,), np.float32)
         # a half file's level 1 comes from the kernel too (no pass to convert it at the end)
-        level1_half = _new(1, shape1, np.float16) if top and on_face and half and count > 1 else \
-            np.empty(4, np.float16)
+        level1_half = np.empty(shape1 if top and on_face and half and count > 1 else (4,), np.float16)
         out, out1, src = rt.wrap(level, writable=True), rt.wrap(level1, writable=True), rt.wrap(image)
         out1_half = rt.wrap(level1_half, writable=True)
         held += [level, level1, level1_half]
@@ -202,10 +200,6 @@ def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.
         rt.run("cube_downsample", (n // 2, n // 2, 1), out, np.int32(n), next_out,
                local_size=runtime.face_tile(n // 2))
         out, n = next_out, n // 2
-
-
-def _new(level: int, shape, dtype) -> np.ndarray:
-    return np.empty(shape, dtype)
 
 
 def _supersampling(env: Environment, face_size: int) -> tuple[int, int]:

@@ -17,7 +17,7 @@ import threading
 from pathlib import Path
 
 DIRECT_ALIGN = 4096  # a page: direct ranges never share one with the buffered writes around them
-DIRECT_MIN = 1 << 20  # smaller pieces are cheaper through the page cache
+DIRECT_MIN = 1 << 20  # smaller pieces go through the page cache
 
 
 def _temp_beside(target: Path) -> tuple[int, str]:
