@@ -10,6 +10,13 @@ inline float face_jacobian(float sc, float tc)
     return rsqrt(r2 * r2 * r2);
 }
 
+/* The same at eight points of a row: one rsqrt call for the eight (PoCL calls it out of line). */
+inline float8 face_jacobian8(float8 sc, float tc)
+{
+    float8 r2 = 1.0f + sc * sc + tc * tc;
+    return rsqrt(r2 * r2 * r2);
+}
+
 /* floor(x) as an int, exactly, for |x| < 2^31 */
 inline int floor_int(float x)
 {
@@ -165,8 +172,8 @@ __kernel void resample_to_cube(__global const float4 *src, int w, int h, int m, 
     wsum += wgt; }
 
 /* Lane L's strip of a side-face texel: its 4 rows (from r0) x 4 columns (cols) of pixels, each
- * weighted wq x wx (the strip as a rectangle) + wd x wm (the first-order tilt of its top and bottom),
- * added to acc##L. */
+ * weighted wp = wq x wx (the strip as a rectangle) + wd x wm (the first-order tilt of its top and
+ * bottom), added to acc##L. */
 #define LANE_STRIP(L) { \
     float4 strip = 0.0f; \
     for (int q = 0; q < 4; ++q) { \
@@ -444,13 +451,12 @@ __kernel void resample_equirect8(__global const float4 *img, int w, int h, int n
     }
     if (mip1) {
         int half_n = n >> 1;
-        float w[2][8];  /* texel_weight of the 2 x 8 texels; past EXACT_WEIGHTS_MAX eight rsqrt at once */
+        float w[2][8];  /* texel_weight of the 2 x 8 texels, a row at a time past EXACT_WEIGHTS_MAX */
         for (int r = 0; r < 2; ++r) {
             if (n > EXACT_WEIGHTS_MAX) {
                 float inv = 2.0f / (float)n, tc = ((float)(2 * j2 + r) + 0.5f) * inv - 1.0f;
                 float8 sc = ((float8)(0.0f, 1.0f, 2.0f, 3.0f, 4.0f, 5.0f, 6.0f, 7.0f) + ((float)i0 + 0.5f)) * inv - 1.0f;
-                float8 r2 = 1.0f + sc * sc + tc * tc;
-                vstore8(rsqrt(r2 * r2 * r2), 0, w[r]);
+                vstore8(face_jacobian8(sc, tc), 0, w[r]);
             } else {
                 for (int l = 0; l < 8; ++l)
                     w[r][l] = texel_weight(n, i0 + l, 2 * j2 + r);
