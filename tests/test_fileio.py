@@ -95,3 +95,17 @@ def test_buffer_keeps_its_dtype_aligned(tmp_path):
             assert a.shape == (3, 5, 4) and a.flags.c_contiguous and a.ctypes.data % 4 == 0
             if offset % 4 == 0:
                 assert (a.ctypes.data - offset) % 4096 == 0
+
+
+def test_a_failed_block_after_a_direct_piece_leaves_the_old_target(tmp_path):
+    import numpy as np
+
+    target = write_bytes(tmp_path / "out.bin", b"old")
+    with pytest.raises(RuntimeError):
+        with StreamedFile(target) as file:
+            piece = file.buffer((1 << 20, 4), np.float16, 472)
+            piece[...] = 1.0
+            file.put(472, piece)
+            raise RuntimeError("the bake failed")
+    assert target.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["out.bin"]
