@@ -7,8 +7,8 @@ Each texel of level 0 is the solid-angle weighted mean of the bilinear source ov
 k × k lookups, with k chosen from the ratio of texel size to source pixel size, or on the side
 faces of an equirect source a closed-form integral over the footprint (kernels/cubemap.cl); each further
 level is the solid-angle weighted mean of its 2 × 2 children, down to 1 × 1. An uncompressed KTX2
-output takes level 0 a face at a time as the device finishes it (fileio.StreamedFile), so its sync
-to disk overlaps the bake.
+output takes level 0 a face at a time as the device finishes it (fileio.StreamedFile), so its
+writing to disk overlaps the bake.
 """
 
 from __future__ import annotations
@@ -69,8 +69,9 @@ def cubemap(source, output, options: CubemapOptions = CUBEMAP_DEFAULTS,
         levels = bake(env, n, **bake_options)
         _drop_pixels(env, source)
         return write(env, levels, output, options)
-    # An uncompressed KTX2 file takes level 0's faces as the device finishes them, each synced to
-    # disk while the next bakes: 0.06 s of a 1 s bake at 1024², where the sync would follow it.
+    # An uncompressed KTX2 file takes level 0's faces as the device finishes them, each on its way
+    # to the disk while the next bakes (0.06 s of a 1 s bake at 1024², where the sync would follow
+    # it), then level 1's, also made by the kernel.
     count = int(math.log2(n)) + 1 if options.mips else 1
     shapes = Texture("cube", [np.broadcast_to(np.float16(0), (6, n >> i, n >> i, 4)) for i in range(count)],
                      options.format)

@@ -56,9 +56,9 @@ def _file_parts(texture: Texture, zstd_level: int | None, held=None) -> list:
     fmt = FORMATS[texture.format]
     layout = _Layout.of(texture)
     if held is not None and zstd_level is None:
-        sizes = [level.size // fmt.channels * fmt.bytes_per_texel for level in texture.levels]
+        placed = zip(texture.levels, level_offsets(texture), _level_sizes(texture))
         level_data = [size if held(offset, size) else texels.encode(texture.format, level)
-                      for level, offset, size in zip(texture.levels, level_offsets(texture), sizes)]
+                      for level, offset, size in placed]
     else:
         level_data = [texels.encode(texture.format, level) for level in texture.levels]
     uncompressed = [_size(d) for d in level_data]
@@ -121,8 +121,13 @@ def level_offsets(texture: Texture) -> list[int]:
     _Layout.of(texture)
     head = _dfd_offset(len(texture.levels)) + len(_dfd_bytes(texture.format)) + \
         len(_kvd_bytes(_key_values(texture, None)))
-    sizes = [level.size // fmt.channels * fmt.bytes_per_texel for level in texture.levels]
-    return _level_offsets(head, sizes, _alignment(fmt))
+    return _level_offsets(head, _level_sizes(texture), _alignment(fmt))
+
+
+def _level_sizes(texture: Texture) -> list[int]:
+    """Each level's bytes, uncompressed, from its shape alone."""
+    fmt = FORMATS[texture.format]
+    return [level.size // fmt.channels * fmt.bytes_per_texel for level in texture.levels]
 
 
 def write(path, texture: Texture, zstd_level: int | None = None, file: StreamedFile | None = None) -> Path:
@@ -133,7 +138,7 @@ def write(path, texture: Texture, zstd_level: int | None = None, file: StreamedF
         return write_bytes(path, _file_parts(texture, zstd_level))
     position = 0
     for part in _file_parts(texture, zstd_level, held=file.holds):
-        size = part if isinstance(part, int) else memoryview(part).nbytes
+        size = _size(part)
         if not file.holds(position, size):
             file.put(position, part)
         position += size
