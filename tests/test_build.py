@@ -445,11 +445,11 @@ def test_a_cache_that_cannot_be_written_is_a_warning_not_a_failure(tmp_path, cap
 def test_default_jobs_suit_the_device(tmp_path):
     (tmp_path / "envbake.toml").write_text('[[bake]]\nkind = "lut"\noutput = "lut.ktx2"\n')
     jobs = eb.plan(tmp_path / "envbake.toml", device="cpu")
-    assert eb._default_jobs(jobs) == os.cpu_count()  # one worker per core, POCL_MAX_PTHREAD_COUNT=1 each
+    assert eb.workers.default_jobs(jobs) == os.cpu_count()  # one worker per core, POCL_MAX_PTHREAD_COUNT=1 each
     from envbake import runtime
 
     if any(info.type == "gpu" for info, _ in runtime.list_devices()):
-        assert eb._default_jobs(eb.plan(tmp_path / "envbake.toml", device="gpu")) == 1
+        assert eb.workers.default_jobs(eb.plan(tmp_path / "envbake.toml", device="gpu")) == 1
 
 
 # ---------------------------------------------------------------------------------------------

@@ -568,7 +568,7 @@ def _state_check(seed: Seed):
     from envbake import build as eb
 
     root = seed.path.parent
-    state = eb._State(seed.path)
+    state = eb.state.State(seed.path)
     intact = 0
     for job in seed.extra["jobs"]:
         outputs = state.outputs(job.output)
@@ -583,7 +583,7 @@ def _state_check(seed: Seed):
         job = seed.extra["jobs"][0]
         state.set(job.output, job.key, {job.output: "0" * 64})
         state.save()
-        assert eb._State(seed.path).outputs(job.output) == {job.output: "0" * 64}
+        assert eb.state.State(seed.path).outputs(job.output) == {job.output: "0" * 64}
     return f"{intact} of 3 intact"
 
 

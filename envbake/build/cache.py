@@ -1,0 +1,98 @@
+"""The content-addressed cache: key -> a job's files, shared between builds and machines."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from .. import __version__
+from ..fileio import write_json
+from .manifest import Job, written_by
+from .stage import move_into_place, new_stage, output_name
+from .state import sha256
+
+
+def _cache_entry(cache: Path, key: str) -> Path:
+    return cache / key[:2] / key
+
+
+def cache_has(cache: Path, key: str) -> bool:
+    return (_cache_entry(cache, key) / "entry.json").is_file()
+
+
+def _entry_files(entry: Path, target: Path) -> dict[str, str]:
+    """A cache entry's files {path relative to the output's folder: sha256}, checked: a shared cache
+    is written by other machines, so an entry naming a file its job could not have written (../x,
+    another output, an input) is damaged (ValueError), never copied."""
+    files = json.loads((entry / "entry.json").read_text())["files"]
+    if not isinstance(files, dict) or not all(isinstance(rel, str) and isinstance(digest, str)
+                                              and written_by(target, target.parent / rel)
+                                              for rel, digest in files.items()):
+        raise ValueError(f"{entry}: a damaged entry")
+    return files
+
+
+def _cache_entry_intact(entry: Path, target: Path) -> bool:
+    try:
+        return all(sha256(entry / "files" / rel) == digest for rel, digest in _entry_files(entry, target).items())
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+
+
+def copy_from_cache(root: Path, cache: Path, job: Job, previous: dict) -> None:
+    """Copy a cache entry through a stage folder into place; a damaged entry leaves the job to bake."""
+    t0 = time.perf_counter()
+    entry = _cache_entry(cache, job.key)
+    stage = new_stage(root, job)
+    try:
+        files = _entry_files(entry, root / job.output)
+        for rel, digest in files.items():
+            (stage / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(entry / "files" / rel, stage / rel)
+            if sha256(stage / rel) != digest:
+                raise ValueError(f"{rel} does not match its sha256")
+        move_into_place(root, stage, job, previous)
+        parent = (root / job.output).parent
+        job.digests = {output_name(root, parent / rel): digest for rel, digest in files.items()}
+        job.status, job.seconds = "cached", time.perf_counter() - t0
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    finally:  # also on an interrupt: no stage is left behind
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def store_in_cache(root: Path, cache: Path, job: Job) -> None:
+    """Copy a job's outputs into the cache: staged in a temp folder inside the cache, then renamed
+    into place as a whole; if another build stored the key first, theirs is kept."""
+    entry = _cache_entry(cache, job.key)
+    if (entry / "entry.json").is_file():
+        if _cache_entry_intact(entry, root / job.output):
+            return
+        with contextlib.suppress(OSError):  # move a damaged entry aside (atomically), then replace it
+            aside = Path(tempfile.mkdtemp(dir=cache, prefix=".tmp-damaged-"))
+            os.rename(entry, aside / "entry")
+            shutil.rmtree(aside, ignore_errors=True)
+    cache.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=cache, prefix=".tmp-"))
+    try:
+        parent = (root / job.output).parent
+        files = {}
+        for out in job.outputs:
+            rel = (root / out).relative_to(parent).as_posix()
+            (tmp / "files" / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(root / out, tmp / "files" / rel)
+            files[rel] = sha256(tmp / "files" / rel)
+        write_json(tmp / "entry.json", {"key": job.key, "kind": job.kind, "envbake_version": __version__,
+                                        "files": files})
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.rename(tmp, entry)
+        except OSError:
+            pass  # another build won the race: keep its entry
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
