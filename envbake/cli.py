@@ -66,6 +66,20 @@ device_option = click.option("--device", envvar="ENVBAKE_DEVICE", default=None,
                              help="OpenCL device: cpu, gpu, P:D or a name substring (env ENVBAKE_DEVICE).")
 container_option = click.option("--container", type=click.Choice(["ktx2", "dds", "exr"]), default=None,
                                 help="Container; default: from the output's extension.")
+def _max_memory(ctx, param, value):
+    """--max-memory SIZE (8G, 512M) in bytes; a bad size is a usage error (one line, exit 2)."""
+    from .memory import parse_size
+
+    try:
+        return None if value is None else parse_size(value)
+    except OptionError as exc:
+        click.echo(f"envbake: error: {exc}", err=True)
+        sys.exit(2)
+
+
+max_memory_option = click.option("--max-memory", callback=_max_memory, default=None, metavar="SIZE",
+                                 help="Refuse a bake whose estimated peak memory exceeds SIZE (8G, 512M; env "
+                                 "ENVBAKE_MAX_MEMORY; default: the memory available).")
 zstd_option = click.option("--zstd", "zstd", type=click.IntRange(1, 22), default=None,
                            help="KTX2 Zstandard supercompression level.")
 
@@ -109,9 +123,11 @@ def _quiet(quiet: bool):
               "'py.hdr', 'ny.hdr', 'pz.hdr', 'nz.hdr']).")
 @container_option
 @zstd_option
+@max_memory_option
 @device_option
 @quiet_option
-def cubemap(source, output, face_size, fmt, no_mips, rotate, layout, preset, container, zstd, device, quiet):
+def cubemap(source, output, face_size, fmt, no_mips, rotate, layout, preset, container, zstd, max_memory, device,
+            quiet):
     """Equirect (or cross/strip) HDRI → cube map with a mip chain, or with --preset an engine's own files."""
     from .hdri import read_early
 
@@ -129,7 +145,7 @@ def cubemap(source, output, face_size, fmt, no_mips, rotate, layout, preset, con
     if preset is None:
         output = output or _default_output(f"{source.stem}_cubemap", container)
     options = CubemapOptions(face_size=face_size, format=fmt, mips=not no_mips, rotate=rotate, layout=layout,
-                             container=container, zstd=zstd, device=device, preset=preset)
+                             container=container, zstd=zstd, device=device, preset=preset, max_memory=max_memory)
     with _progress(quiet, "cubemap") as progress:
         result = _run(lambda: bake_cubemap(source, output, options, progress))
     if not quiet and preset is not None:
@@ -188,9 +204,11 @@ def devices():
 @click.option("--container", "sdf_container", type=click.Choice(["ktx2", "dds", "raw"]), default=None,
               help="Container; default: from the output's extension.")
 @click.option("--max-voxels", type=int, default=512 ** 3, show_default=True, help="Refuse larger grids.")
+@max_memory_option
 @device_option
 @quiet_option
-def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_container, max_voxels, device, quiet):
+def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_container, max_voxels, max_memory,
+                device, quiet):
     """Triangle mesh → 3D signed distance volume (negative inside)."""
     from .sdf import SdfOptions, sdf as bake_sdf
 
@@ -200,7 +218,7 @@ def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_co
     output = output or _default_output(f"{mesh.stem}_sdf", sdf_container)
     options = SdfOptions(resolution=resolution if resolution is not None else 64, voxel_size=voxel_size,
                          padding=padding, format=fmt, sign=sign, container=sdf_container,
-                         max_voxels=max_voxels, device=device)
+                         max_voxels=max_voxels, device=device, max_memory=max_memory)
     with _progress(quiet, "sdf") as progress:
         result = _run(lambda: bake_sdf(mesh, output, options, progress))
     if not quiet:
@@ -238,10 +256,11 @@ def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_co
               "shader reads, irradiance polynomial); load with CubeTexture.CreateFromPrefilteredData('NAME.env', "
               "scene). Both in the engine's cube frame, so it shows the HDRI unmirrored.")
 @zstd_option
+@max_memory_option
 @device_option
 @quiet_option
 def prefilter(source, output_dir, ndf, face_size, levels, method, samples, fmt, container, rotate, no_irradiance,
-              skybox, layout, preset, zstd, device, quiet):
+              skybox, layout, preset, zstd, max_memory, device, quiet):
     """HDRI → split-sum IBL: prefiltered specular cube, irradiance cube, SH9 (DIR/manifest.json), or
     with --preset an engine's own files."""
     from .hdri import read_early
@@ -256,7 +275,8 @@ def prefilter(source, output_dir, ndf, face_size, levels, method, samples, fmt, 
     _quiet(quiet)
     options = PrefilterOptions(ndf=ndf, face_size=face_size, levels=levels, method=method, samples=samples, format=fmt,
                                container=container, zstd=zstd, rotate=rotate, irradiance=not no_irradiance,
-                               skybox=skybox, layout=layout, device=device, preset=preset)
+                               skybox=skybox, layout=layout, device=device, preset=preset,
+                               max_memory=max_memory)
     with _progress(quiet, "prefilter") as progress:
         result = _run(lambda: bake_prefilter(source, output_dir, options, progress))
     if not quiet and preset is not None:
@@ -279,15 +299,18 @@ def prefilter(source, output_dir, ndf, face_size, levels, method, samples, fmt, 
 @click.option("-k", "--keep-going", is_flag=True, help="After a failure, finish the other bakes.")
 @click.option("--cache", type=click.Path(file_okay=False, path_type=Path), envvar="ENVBAKE_BUILD_CACHE",
               default=None, help="Shared content-addressed cache folder (env ENVBAKE_BUILD_CACHE).")
+@click.option("--max-memory", callback=_max_memory, default=None, metavar="SIZE",
+              help="Run at once only bakes whose estimated peaks fit SIZE together (8G, 512M; env "
+              "ENVBAKE_MAX_MEMORY; default: the memory available).")
 @device_option
 @quiet_option
-def build_command(manifest, jobs, as_json, dry_run, force, keep_going, cache, device, quiet):
+def build_command(manifest, jobs, as_json, dry_run, force, keep_going, cache, max_memory, device, quiet):
     """Bake what changed in a manifest (envbake.toml): incremental, parallel, cached."""
     from .build import BuildOptions, ManifestError, build, format_text
 
     _quiet(quiet)
     options = BuildOptions(jobs=jobs, force=force, keep_going=keep_going, dry_run=dry_run, cache=cache,
-                           device=device)
+                           device=device, max_memory=max_memory)
     try:
         with _progress(quiet, "build") as progress:
             result = build(manifest, options, progress)
@@ -327,16 +350,18 @@ def build_command(manifest, jobs, as_json, dry_run, force, keep_going, cache, de
 @click.option("--multiscatter", is_flag=True, help="Filament's DFG pair (R = Int Fc V, G = Int V).")
 @container_option
 @zstd_option
+@max_memory_option
 @device_option
 @quiet_option
-def lut_command(output, size, ndf, geometry, samples, fmt, multiscatter, container, zstd, device, quiet):
+def lut_command(output, size, ndf, geometry, samples, fmt, multiscatter, container, zstd, max_memory, device, quiet):
     """Split-sum BRDF LUT: R = A (scale of F0), G = B (bias), over (n.v, roughness)."""
     from .lut import LutOptions, lut as bake_lut
 
     _quiet(quiet)
     output = output or _default_output("brdf_lut", container)
     options = LutOptions(size=size, ndf=ndf, geometry=geometry, samples=samples, format=fmt,
-                         multiscatter=multiscatter, container=container, zstd=zstd, device=device)
+                         multiscatter=multiscatter, container=container, zstd=zstd, device=device,
+                         max_memory=max_memory)
     with _progress(quiet, "lut") as progress:
         result = _run(lambda: bake_lut(output, options, progress))
     if not quiet:

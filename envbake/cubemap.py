@@ -20,7 +20,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import containers, formats, ktx2, runtime
+from . import containers, formats, ktx2, memory, runtime
 from .errors import EnvbakeError, OptionError
 from .fileio import StreamedFile, atomic_path, refuse_inputs
 from .formats import FORMATS
@@ -62,6 +62,7 @@ def cubemap(source, output, options: CubemapOptions = CUBEMAP_DEFAULTS,
     container = containers.container_for(output, options.container)
     refuse_inputs([output, containers.sidecar_path(output)],
                   [source.path if isinstance(source, Environment) else source])
+    memory.check_cubemap(source, options, container)  # before any work: refuse what cannot fit
     runtime.open_early(options.device, ("hdri.cl", "cubemap.cl", "formats.cl"))
     env = source if isinstance(source, Environment) else read_hdri(
         source, options.layout, inf_value=inf_value_for(options.format), device=options.device)
@@ -119,6 +120,7 @@ def _cubemap_preset(source, output, options: CubemapOptions, progress: Progress 
     source_path = Path(source.path if isinstance(source, Environment) else source)
     paths = preset_outputs(source_path, output, preset)
     refuse_inputs(list(paths.values()), [source_path])
+    memory.check_cubemap(source, options, preset.container)
     runtime.open_early(options.device, ("hdri.cl", "cubemap.cl", "formats.cl"))
     env = source if isinstance(source, Environment) else read_hdri(
         source, options.layout, inf_value=inf_value_for("rgba32f"), device=options.device)

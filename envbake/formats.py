@@ -62,11 +62,22 @@ def encode(name: str, array: np.ndarray) -> memoryview:
         return _bytes(a.astype("<f4"))
     if name == "r8":
         return _bytes(np.round(np.clip(a, 0.0, 1.0) * 255.0).astype(np.uint8))
-    if name == "rgb9e5":
-        return _bytes(encode_rgb9e5(a).astype("<u4"))
-    if name == "b10g11r11":
-        return _bytes(encode_b10g11r11(a).astype("<u4"))
+    if name in ("rgb9e5", "b10g11r11"):
+        return _bytes(_packed_in_slabs(encode_rgb9e5 if name == "rgb9e5" else encode_b10g11r11, a))
     raise KeyError(name)
+
+
+PACKED_SLAB = 1 << 18  # texels a packed encoder takes at once: its float64 temporaries (~100 B a texel) stay small
+
+
+def _packed_in_slabs(encoder, rgb: np.ndarray) -> np.ndarray:
+    """encoder(rgb) as '<u4' words, a slab of texels at a time (the words are the same; a 1024²
+    cube's rgb9e5 encode peaked at 140 B a texel in one piece)."""
+    flat = rgb.reshape(-1, 3)
+    words = np.empty(len(flat), "<u4")
+    for start in range(0, len(flat), PACKED_SLAB):
+        words[start:start + PACKED_SLAB] = encoder(flat[start:start + PACKED_SLAB])
+    return words.reshape(rgb.shape[:-1])
 
 
 def _bytes(a: np.ndarray) -> memoryview:

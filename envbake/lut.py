@@ -24,7 +24,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import containers, runtime
+from . import containers, memory, runtime
 from .options import GEOMETRIES, LUT_DEFAULTS, NDFS, LutOptions, check_lut as check_options
 from .texture import Texture
 
@@ -40,6 +40,8 @@ class LutResult:
 def lut(output, options: LutOptions = LUT_DEFAULTS, progress: Progress | None = None) -> LutResult:
     """Bake the BRDF LUT and write it to `output` (plus `output`.json describing axes and channels)."""
     containers.container_for(output, options.container)  # a bad extension fails before the bake
+    check_options(options)
+    memory.check_lut(output, options)  # before any work: refuse what cannot fit
     table = bake(options, progress)
     texture = Texture("2d", [table], options.format)  # the KTX2 writer records KTXorientation "rd"
     manifest = describe(options)

@@ -51,6 +51,9 @@ class CubemapOptions:
     """KTX2 Zstandard supercompression level (None: uncompressed)."""
     device: str | None = None
     """OpenCL device (see envbake.runtime)."""
+    max_memory: int | None = None
+    """Refuse the bake (MemoryLimitError) when its estimated peak exceeds this many bytes (None:
+    ENVBAKE_MAX_MEMORY, else the memory available; envbake.memory)."""
     preset: str | None = None
     """Engine preset (three; envbake.presets.CUBEMAP_PRESETS): the engine's own files (three: a folder
     of six Radiance faces px.hdr ... nz.hdr, level 0) in its cube frame; format, mips, container and
@@ -58,6 +61,11 @@ class CubemapOptions:
 
 
 CUBEMAP_DEFAULTS = CubemapOptions()
+
+
+def check_max_memory(max_memory) -> None:
+    if max_memory is not None and not (isinstance(max_memory, int) and max_memory > 0):
+        raise OptionError(f"--max-memory must be a positive number of bytes, not {max_memory}")
 
 
 def check_rotate(degrees: float) -> None:
@@ -71,6 +79,7 @@ def check_cubemap(options: CubemapOptions) -> None:
     if n is not None and (n < 1 or n & (n - 1)):
         raise OptionError(f"--size must be a power of two, not {n}")
     check_rotate(options.rotate)
+    check_max_memory(options.max_memory)
     if options.preset is not None:
         from .presets import CUBEMAP_PRESETS
 
@@ -111,6 +120,9 @@ class PrefilterOptions:
     default: an EXR's envmap = cube attribute, else the aspect ratio."""
     device: str | None = None
     """OpenCL device (see envbake.runtime)."""
+    max_memory: int | None = None
+    """Refuse the bake (MemoryLimitError) when its estimated peak exceeds this many bytes (None:
+    ENVBAKE_MAX_MEMORY, else the memory available; envbake.memory)."""
     preset: str | None = None
     """Engine preset (filament, babylon; envbake.presets): the engine's own files, texel encoding,
     level roughness and cube frame; levels, format, container, irradiance and skybox are then the
@@ -136,6 +148,7 @@ def check_prefilter(options: PrefilterOptions) -> int:
     if options.samples < 1:
         raise OptionError(f"--samples must be at least 1, not {options.samples}")
     check_rotate(options.rotate)
+    check_max_memory(options.max_memory)
     if options.preset is not None:
         from .presets import PRESETS
 
@@ -171,6 +184,9 @@ class LutOptions:
     """KTX2 Zstandard supercompression level (None: uncompressed)."""
     device: str | None = None
     """OpenCL device (see envbake.runtime)."""
+    max_memory: int | None = None
+    """Refuse the bake (MemoryLimitError) when its estimated peak exceeds this many bytes (None:
+    ENVBAKE_MAX_MEMORY, else the memory available; envbake.memory)."""
 
 
 LUT_DEFAULTS = LutOptions()
@@ -184,6 +200,7 @@ def check_lut(options: LutOptions) -> None:
     if not 2 <= options.samples <= 64:
         raise OptionError(f"--samples must be between 2 and 64, not {options.samples}")
     check_choice("format", options.format, LUT_FORMATS)
+    check_max_memory(options.max_memory)
 
 
 # -- sdf ------------------------------------------------------------------------------------------
@@ -208,6 +225,9 @@ class SdfOptions:
     """Winding-number accuracy: a BVH node is summed by its expansion beyond beta × its radius."""
     device: str | None = None
     """OpenCL device (see envbake.runtime)."""
+    max_memory: int | None = None
+    """Refuse the bake (MemoryLimitError) when its estimated peak exceeds this many bytes (None:
+    ENVBAKE_MAX_MEMORY, else the memory available; envbake.memory)."""
 
 
 SDF_DEFAULTS = SdfOptions()
@@ -229,6 +249,7 @@ def check_sdf(options: SdfOptions) -> None:
         raise OptionError(f"--resolution {options.resolution} makes a grid of at least {options.resolution} x "
                           f"{1 + 2 * options.padding} x {1 + 2 * options.padding} voxels, over --max-voxels "
                           f"{options.max_voxels:,}")
+    check_max_memory(options.max_memory)
     if not (options.beta > 1.0 and math.isfinite(options.beta)):
         raise OptionError(f"beta must be a finite number above 1, not {options.beta}")
 

@@ -41,7 +41,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import __version__, containers, runtime
+from . import __version__, containers, memory, runtime
 from .cubemap import CubemapOptions, bake, inf_value_for, source_record, to_format_channels
 from .cubemap import write as write_cubemap
 from .fileio import refuse_inputs, write_json
@@ -95,6 +95,7 @@ def prefilter(source, output_dir=None, options: PrefilterOptions = PREFILTER_DEF
     refuse_inputs(prefilter_files(out_dir, options.container), [source_path])
     if out_dir.exists() and not out_dir.is_dir():
         raise OptionError(f"{out_dir}: is a file; prefilter writes a folder")
+    memory.check_prefilter(source, options)  # before any work: refuse what cannot fit
     runtime.open_early(options.device, ("hdri.cl", "cubemap.cl", "prefilter.cl", "formats.cl"))
     env = source if isinstance(source, Environment) else read_hdri(
         source, options.layout, inf_value=inf_value_for(options.format), device=options.device)
@@ -155,6 +156,7 @@ def _prefilter_preset(source, source_path: Path, output, options: PrefilterOptio
     preset = PRESETS[options.preset]
     paths = preset_outputs(source_path, output, preset)
     refuse_inputs(list(paths.values()), [source_path])
+    memory.check_prefilter(source, options)
     runtime.open_early(options.device, ("hdri.cl", "cubemap.cl", "prefilter.cl", "formats.cl"))
     env = source if isinstance(source, Environment) else read_hdri(
         source, options.layout, inf_value=inf_value_for("b10g11r11"), device=options.device)

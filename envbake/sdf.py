@@ -26,7 +26,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import __version__, runtime
+from . import __version__, memory, runtime
 from .containers import container_for, sidecar_path
 from .errors import InputError, OptionError
 from .fileio import refuse_inputs, write_bytes, write_json
@@ -87,6 +87,7 @@ def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progres
     runtime.open_early(options.device, ("sdf.cl", "formats.cl"))
     mesh = mesh_path if isinstance(mesh_path, Mesh) else load_mesh(mesh_path)
     grid = grid_for(mesh, options)  # a grid too large is refused before the mesh is reported
+    _check_memory(mesh, grid, options)
     report = mesh.report
     log.info(f"sdf: {report['triangles']} triangles, watertight: {_yes(report['watertight'])}, "
              f"winding consistent: {_yes(report['winding_consistent'])}, "
@@ -209,6 +210,21 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
         np.negative(volume, out=volume, where=inside)
     volume *= np.float32(unit)  # back to mesh units (exact: a power of two)
     return volume, grid
+
+
+def _check_memory(mesh: Mesh, grid: Grid, options: SdfOptions) -> None:
+    """MemoryLimitError before the bake when the volume cannot fit, naming the --resolution that does."""
+    from dataclasses import replace
+
+    bounds = np.array([grid.bounds_min, grid.bounds_max])
+    triangles = len(mesh.faces)
+
+    def at(resolution):
+        dims = make_grid(bounds, replace(options, resolution=resolution, voxel_size=None)).dims
+        return memory.sdf_estimate(dims, triangles, resolution)
+
+    estimate = memory.sdf_estimate(grid.dims, triangles, max(grid.dims))
+    memory.check(estimate, mesh.name, options.max_memory, at, 2 * options.padding + 1)
 
 
 def _check_float32(grid: Grid, name) -> None:

@@ -69,6 +69,9 @@ class BuildOptions:
     """Folder of a content-addressed store shared between builds and machines (None: no cache)."""
     device: str | None = None
     """OpenCL device for bakes that do not name one (see envbake.runtime)."""
+    max_memory: int | None = None
+    """Bytes the bakes running at once may use together, by their estimates (None: ENVBAKE_MAX_MEMORY,
+    else the memory available; envbake.memory); also each bake's own limit unless it sets one."""
 
 
 BUILD_DEFAULTS = BuildOptions()

@@ -37,7 +37,8 @@ def compute_keys(root: Path, jobs: list[Job]) -> None:
         except EnvbakeError as exc:
             job.status, job.error = "failed", str(exc)
             continue
-        options = {k: v for k, v in dataclasses.asdict(job.options).items() if k != "device"}
+        options = {k: v for k, v in dataclasses.asdict(job.options).items()
+                   if k not in ("device", "max_memory")}  # neither changes the output's bytes
         payload = {"envbake": __version__, "kernels": kernels, "device": devices[spec], "kind": job.kind,
                    "options": options, "inputs": hashes, "output": job.output}
         job.key = hashlib.sha256(json.dumps(payload, sort_keys=True, separators=(",", ":")).encode()).hexdigest()

@@ -39,12 +39,15 @@ def run_workers(root: Path, jobs: list[Job], options: BuildOptions, cache: Path 
     queue = deque(jobs)
     workers: list[_Worker] = []
     stop = False
+    fits = _MemorySchedule(root, jobs, options.max_memory, count) if count > 1 else None
     try:
         while True:
             workers = [w for w in workers if w.job or w.process.is_alive()]
             while not stop and queue:
                 idle = [w for w in workers if not w.job]
                 if not idle and len(workers) >= count:
+                    break
+                if fits and not fits.can_start(queue[0], [w.job for w in workers if w.job]):
                     break
                 worker = idle[0] if idle else _Worker(ctx, root, threads)
                 if not idle:
@@ -86,6 +89,31 @@ def run_workers(root: Path, jobs: list[Job], options: BuildOptions, cache: Path 
 
 
 _RUNNING = object()
+
+
+class _MemorySchedule:
+    """Which bakes may run at once: their estimated peaks (envbake.memory) must fit the memory
+    available (or --max-memory) together; a bake alone always starts (its own check refuses it)."""
+
+    def __init__(self, root: Path, jobs: list[Job], max_memory: int | None, count: int):
+        from .. import memory
+
+        self.allowed, self.how = memory.budget(max_memory)
+        self.estimates = {id(j): memory.job_estimate(j.kind, j.inputs, j.output, j.options, root) for j in jobs}
+        self.count = count
+        self.size_text = memory.size_text
+        self.warned = False
+
+    def can_start(self, job: Job, running: list[Job]) -> bool:
+        need = sum(self.estimates[id(j)] for j in running) + self.estimates[id(job)]
+        if not running or need <= self.allowed:
+            return True
+        if not self.warned:
+            self.warned = True
+            log.warning(f"build: running {len(running)} bake{'s' if len(running) != 1 else ''} at once, not "
+                        f"{self.count}: with {job.output} they would need {self.size_text(need)}, "
+                        f"{self.size_text(self.allowed)} {self.how}")
+        return False
 
 
 class _Worker:
