@@ -8,7 +8,8 @@ Device choice (``--device`` or ``ENVBAKE_DEVICE``):
   ``cpu`` / ``gpu`` / ``accelerator``  first device of that type
   ``P:D``                             platform index P, device index D (as ``envbake devices``)
   any other text                      first device whose platform or device name contains it
-Default: the first GPU, else the first CPU device (PoCL's, from the pocl-binary-distribution wheel).
+Default: real hardware, the first GPU that is not a simulator or software device (SIMULATORS), else
+the first CPU device whose compiler knows the processor; a simulator such as Oclgrind only when named.
 """
 
 from __future__ import annotations
@@ -54,7 +55,26 @@ class DeviceInfo:
 def _cl():
     import pyopencl as cl  # imported lazily: `envbake --help` should not load a driver
 
+    _ask_nvidia_parameters_only_of_nvidia()
     return cl
+
+
+def _ask_nvidia_parameters_only_of_nvidia() -> None:
+    """pyopencl asks every device for CL_DEVICE_COMPUTE_CAPABILITY_MAJOR_NV (an NVIDIA extension's
+    parameter) at each program build and kernel creation, and takes the error as "not NVIDIA": on
+    any other device that is an invalid call (CL_INVALID_VALUE), which Oclgrind's API check reports.
+    Ask only devices that have the extension (cl_nv_device_attribute_query)."""
+    from pyopencl import characterize
+
+    probe = characterize.nv_compute_capability
+    if getattr(probe, "asks_only_nvidia", False):
+        return
+
+    def nv_compute_capability(dev):
+        return probe(dev) if "cl_nv_device_attribute_query" in dev.extensions.split() else None
+
+    nv_compute_capability.asks_only_nvidia = True
+    characterize.nv_compute_capability = nv_compute_capability
 
 
 def _type_name(device) -> str:
@@ -95,24 +115,42 @@ def choose_device(spec: str | None = None):
     if not devices:
         raise EnvbakeError(NO_PLATFORM_HELP)
     spec = (spec or os.environ.get("ENVBAKE_DEVICE") or "").strip()
+    hardware = [pair for pair in devices if not is_simulator(pair[0])]
     if not spec:
         for kind in ("gpu", "cpu"):
-            of_kind = [pair for pair in devices if pair[0].type == kind]
+            of_kind = [pair for pair in hardware if pair[0].type == kind]
             if of_kind:  # the first whose compiler knows the processor
                 return min(of_kind, key=lambda pair: _cpu_unknown_to_compiler(pair[0]))
-        return devices[0]
+        if hardware:
+            return hardware[0]
+        raise EnvbakeError(f"only simulators or software devices found ({_names(devices)}): name one with "
+                           "--device to bake on it")
     low = spec.lower()
-    if low in ("cpu", "gpu", "accelerator"):
-        matches = [p for p in devices if p[0].type == low]
+    if low in ("cpu", "gpu", "accelerator"):  # a type picks hardware: a simulator only by name
+        matches = sorted((p for p in hardware if p[0].type == low),
+                         key=lambda pair: _cpu_unknown_to_compiler(pair[0]))
     elif re.fullmatch(r"\d+:\d+", spec):
         pi, di = (int(x) for x in spec.split(":"))
         matches = [p for p in devices if (p[0].platform_index, p[0].device_index) == (pi, di)]
     else:
         matches = [p for p in devices if low in p[0].name.lower() or low in p[0].platform.lower()]
     if not matches:
-        names = "; ".join(f"{i.platform_index}:{i.device_index} {i.name} ({i.type})" for i, _ in devices)
-        raise EnvbakeError(f"no OpenCL device matches '{spec}' (available: {names})")
+        raise EnvbakeError(f"no OpenCL device matches '{spec}' (available: {_names(devices)})")
     return matches[0]
+
+
+# Devices that simulate or emulate rather than run on the hardware they report (Oclgrind reports a
+# GPU): 100x slower or more, for checking kernels, so the default and a type spec never pick them.
+SIMULATORS = ("oclgrind", "simulator", "emulat", "llvmpipe", "softpipe", "swiftshader")
+
+
+def is_simulator(info: DeviceInfo) -> bool:
+    text = f"{info.platform} {info.name}".lower()
+    return any(word in text for word in SIMULATORS)
+
+
+def _names(devices) -> str:
+    return "; ".join(f"{i.platform_index}:{i.device_index} {i.name} ({i.type})" for i, _ in devices)
 
 
 def _cpu_unknown_to_compiler(info) -> bool:
@@ -262,6 +300,10 @@ class Runtime:
             try:
                 prg = cl.Program(self.context, [d], [path.read_bytes()])
                 prg.build(options=BUILD_OPTIONS)
+                # pyopencl looks up the source of a kernel's program as it makes the kernel, and a
+                # program from a binary has none: it would ask the driver for a kernel named
+                # "_source" (CL_INVALID_KERNEL_NAME under Oclgrind's API check).
+                prg._source = source
                 return prg
             except cl.Error:
                 pass  # stale or foreign binary: rebuild from source below
@@ -286,13 +328,15 @@ class Runtime:
         return prg
 
     # -- buffers ---------------------------------------------------------------------------
-    def to_device(self, array):
+    def to_device(self, array, writable: bool = False):
+        """A buffer holding a copy of `array`; read-only to kernels unless `writable`."""
         import numpy as np
 
         cl = _cl()
         array = np.ascontiguousarray(array)
         mf = cl.mem_flags
-        return cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=array)
+        return cl.Buffer(self.context, (mf.READ_WRITE if writable else mf.READ_ONLY) | mf.COPY_HOST_PTR,
+                         hostbuf=array)
 
     def wrap(self, array, writable: bool = False):
         """A buffer over `array`'s own memory (USE_HOST_PTR), so a CPU device neither copies it in nor

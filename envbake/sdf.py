@@ -195,7 +195,7 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
     elif options.sign == "parity":
         tris, box = rt.to_device(bvh.triangles), rt.to_device(bvh.bounds)
         leaf_start = rt.to_device(bvh.leaf_start)
-        bits = rt.to_device(np.zeros(voxels, np.uint8))
+        bits = rt.to_device(np.zeros(voxels, np.uint8), writable=True)  # the kernel flips its bits
         for axis in range(3):
             rows = voxels // int(dims[axis])
             rt.run("sdf_parity", (rows,), tris, box, leaf_start, np.int32(bvh.leaf_base), origin, h, dims,
