@@ -32,14 +32,14 @@ class _StderrHandler(logging.Handler):
 
 
 @contextmanager
-def _progress(quiet: bool, desc: str):
+def _progress(quiet: bool, desc: str, unit: str = "step"):
     """A progress callback: a tqdm bar on a terminal, silence with --quiet or when piped."""
     if quiet or not sys.stderr.isatty():
         yield None
         return
     from tqdm import tqdm
 
-    bar = tqdm(total=1, desc=desc, unit="step", leave=False)
+    bar = tqdm(total=1, desc=desc, unit=unit, leave=False)
 
     def update(done: int, total: int):
         bar.total = total
@@ -201,7 +201,7 @@ def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_co
     options = SdfOptions(resolution=resolution if resolution is not None else 64, voxel_size=voxel_size,
                          padding=padding, format=fmt, sign=sign, container=sdf_container,
                          max_voxels=max_voxels, device=device)
-    with _progress(quiet, "sdf") as progress:
+    with _progress(quiet, "sdf", unit="brick") as progress:
         result = _run(lambda: bake_sdf(mesh, output, options, progress))
     if not quiet:
         nx, ny, nz = result.grid.dims

@@ -51,8 +51,10 @@ COORDINATE_LIMIT = 2.0 ** 125  # |x| at most: the padded grid's distances then f
 # at most the first and the voxel size at least the second (full precision down to a voxel).
 FLOAT_RANGE = {"r16f": (65504.0, 2.0 ** -14), "r32f": (FLOAT32_MAX, float(np.finfo(np.float32).tiny))}
 WINDING_MARGIN = 0.1  # corners must clear 0.5 by this much to decide a brick or sub-brick
-BYTES_PER_VOXEL = 12  # distance + winding/parity on the device, plus the float32 volume on the host
-CHUNK_ITEMS = 1 << 18  # work-items per launch: progress steps, and short enough for GPU watchdogs
+BYTES_PER_VOXEL = 4  # the float32 volume; the tiles' working set beside it does not grow with the grid
+CHUNK_ITEMS = 1 << 18  # work-items per launch, at most: short enough for GPU watchdogs
+TILE_VOXELS = 1 << 21  # voxels per tile (whole brick layers, at least one): its buffers, 8 MiB each
+CANDIDATES = 32      # leaves a brick lists for its voxels, at most: must match kernels/sdf.cl
 
 
 @dataclass(frozen=True)
@@ -133,16 +135,19 @@ def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progres
     return SdfResult(path, volume, grid, manifest)
 
 
-def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = None, grid: Grid | None = None):
+def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = None, grid: Grid | None = None,
+         tile_bricks: int | None = None):
     """Signed distance volume of `mesh` (a Mesh, or (vertices, faces)) -> (float32 (nz, ny, nx), Grid).
-    `grid`: grid_for(mesh, options), when the caller has it already."""
+    `grid`: grid_for(mesh, options), when the caller has it already. The volume is baked a tile at a
+    time, each tile a slab of whole brick layers of about `tile_bricks` bricks (default TILE_VOXELS
+    voxels' worth; at least one layer), so beside the volume the memory it needs is one tile's;
+    `progress(done, total)` counts bricks."""
     check_options(options)
     if not isinstance(mesh, Mesh):
         from .mesh import from_arrays
         mesh = from_arrays(*mesh)
     grid = grid or grid_for(mesh, options)
     nx, ny, nz = grid.dims
-    voxels = nx * ny * nz
     # The kernels work in float32 in a local frame: centred on the bounds, so float32 keeps its
     # precision near a mesh far from the origin, and in units of `unit`, the power of two at or below
     # the voxel size, so squared distances stay far from float32's limits at any mesh scale. Scaling
@@ -158,57 +163,86 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
     dims = np.array([nx, ny, nz, 0], np.int32)
     bricks = np.array([-(-nx // BRICK), -(-ny // BRICK), -(-nz // BRICK), 0], np.int32)
     n_bricks = int(bricks[0] * bricks[1] * bricks[2])
-    items = n_bricks * BRICK ** 3
 
     wide = rt.to_device(bvh.wide)
     packets = rt.to_device(bvh.packets)
-    signed = options.sign != "none"
-    total = n_bricks + items + (items if signed else 0)
+    winding = options.sign == "winding"
+    expand = rt.to_device(bvh.expansion) if winding else None
+    if options.sign == "parity":
+        parity = (rt.to_device(bvh.triangles), rt.to_device(bvh.bounds), rt.to_device(bvh.leaf_start),
+                  np.int32(bvh.leaf_base))
+        carry = rt.to_device(np.zeros(nx * ny, np.uint8))  # z rows: parity of the tiles above
+    layer = int(bricks[0] * bricks[1])  # bricks per layer of bricks
+    layers = max(1, min(tile_bricks or TILE_VOXELS // BRICK ** 3, n_bricks) // layer)
+    # Tiles are slabs of whole brick layers, so rows along x and y lie inside one; the working set on
+    # both sides is one tile's buffers, sized once for the largest tile.
+    tile_z = min(layers * BRICK, nz)
+    brick_dist, brick_leaf = rt.empty(4 * layers * layer), rt.empty(4 * layers * layer)
+    candidate_count = rt.empty(4 * layers * layer)
+    candidates = rt.empty(4 * CANDIDATES * layers * layer)
+    dist = rt.empty(4 * tile_z * ny * nx)
+    volume = np.empty((nz, ny, nx), np.float32)
     done = 0
-
-    def step(n):
-        nonlocal done
-        done += n
+    # top tile first: parity's z rows carry the crossings above a tile down to it
+    for bz in reversed(range(0, int(bricks[2]), layers)):
+        tile = _Tile(bz, min(layers, int(bricks[2]) - bz), layer, nz)
+        start = np.int32(tile.first_brick)
+        rt.run("sdf_brick_distance", (tile.bricks,), wide, packets, origin, h, bricks, start,
+               np.int32(tile.bricks), brick_dist, brick_leaf, candidate_count, candidates)
+        items = tile.bricks * BRICK ** 3
+        for offset in range(0, items, CHUNK_ITEMS):
+            rt.run("sdf_voxel_distance", (min(CHUNK_ITEMS, items - offset),), wide, packets, origin, h, dims,
+                   bricks, np.int32(tile.first_brick + offset // BRICK ** 3), np.int32(min(CHUNK_ITEMS, items - offset)),
+                   np.int32(tile.z0), brick_leaf, candidate_count, candidates, dist)
+        slab = volume[tile.z0:tile.z1]
+        rt.to_host(dist, out=slab)  # exactly the slab's bytes: the buffer's head
+        if winding:
+            near = rt.to_host(brick_dist, (tile.layers, int(bricks[1]), int(bricks[0])), np.float32)
+            inside = _winding_sign(rt, wide, expand, packets, options.beta, origin, h, grid.dims, tile,
+                                   slab, near)
+        elif options.sign == "parity":
+            depth = tile.z1 - tile.z0
+            bits = rt.to_device(np.zeros(depth * ny * nx, np.uint8))
+            for axis in range(3):
+                rows = (ny * depth, nx * depth, nx * ny)[axis]
+                rt.run("sdf_parity", (rows,), *parity, origin, h, dims, np.int32(axis), np.int32(tile.z0),
+                       np.int32(depth), carry, bits)
+            b = rt.to_host(bits, (depth, ny, nx), np.uint8)
+            inside = ((b & 1) + ((b >> 1) & 1) + ((b >> 2) & 1)) >= 2
+        else:
+            inside = None
+        if inside is not None:
+            np.negative(slab, out=slab, where=inside)
+        slab *= np.float32(unit)  # back to mesh units (exact: a power of two)
+        done += tile.bricks
         if progress:
-            rt.queue.finish()
-            progress(done, total)
-
-    brick_dist = rt.empty(4 * n_bricks)
-    brick_leaf = rt.empty(4 * n_bricks)
-    for start in range(0, n_bricks, CHUNK_ITEMS):
-        count = min(CHUNK_ITEMS, n_bricks - start)
-        rt.run("sdf_brick_distance", (count,), wide, packets, origin, h, bricks, np.int32(start),
-               brick_dist, brick_leaf)
-        step(count)
-    dist = rt.empty(4 * voxels)
-    for start in range(0, items, CHUNK_ITEMS):
-        count = min(CHUNK_ITEMS, items - start)
-        rt.run("sdf_voxel_distance", (count,), wide, packets, origin, h, dims, bricks, np.int32(start),
-               brick_leaf, dist)
-        step(count)
-    volume = rt.to_host(dist, (nz, ny, nx), np.float32)
-
-    if options.sign == "winding":
-        inside = _winding_sign(rt, bvh, wide, packets, options.beta, origin, h, grid.dims, volume,
-                               rt.to_host(brick_dist, tuple(bricks[2::-1]), np.float32), step)
-        step(total - done)  # the voxels that their brick or sub-brick decided
-    elif options.sign == "parity":
-        tris, box = rt.to_device(bvh.triangles), rt.to_device(bvh.bounds)
-        leaf_start = rt.to_device(bvh.leaf_start)
-        bits = rt.to_device(np.zeros(voxels, np.uint8))
-        for axis in range(3):
-            rows = voxels // int(dims[axis])
-            rt.run("sdf_parity", (rows,), tris, box, leaf_start, np.int32(bvh.leaf_base), origin, h, dims,
-                   np.int32(axis), bits)
-            step(items // 3 if axis < 2 else items - 2 * (items // 3))
-        b = rt.to_host(bits, (nz, ny, nx), np.uint8)
-        inside = ((b & 1) + ((b >> 1) & 1) + ((b >> 2) & 1)) >= 2
-    else:
-        inside = None
-    if inside is not None:
-        np.negative(volume, out=volume, where=inside)
-    volume *= np.float32(unit)  # back to mesh units (exact: a power of two)
+            progress(done, n_bricks)
     return volume, grid
+
+
+@dataclass(frozen=True)
+class _Tile:
+    """A slab of whole brick layers: bricks bz .. bz + layers - 1 along z, voxel layers z0 .. z1 - 1."""
+    bz: int
+    layers: int
+    layer: int  # bricks per brick layer
+    nz: int
+
+    @property
+    def first_brick(self) -> int:
+        return self.bz * self.layer
+
+    @property
+    def bricks(self) -> int:
+        return self.layers * self.layer
+
+    @property
+    def z0(self) -> int:
+        return self.bz * BRICK
+
+    @property
+    def z1(self) -> int:
+        return min((self.bz + self.layers) * BRICK, self.nz)
 
 
 def _check_float32(grid: Grid, name) -> None:
@@ -229,21 +263,24 @@ def _power_of_two_below(x: float) -> float:
     return math.ldexp(1.0, math.frexp(x)[1] - 1)
 
 
-def _winding_sign(rt, bvh, wide, packets, beta, origin, h, dims, distance, brick_dist, progress):
-    """Inside flags (|w| > 0.5), bool (nz, ny, nx), summing as few winding numbers as it can.
+def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distance, brick_dist):
+    """Inside flags (|w| > 0.5) of one tile's voxels, bool (z1 - z0, ny, nx), summing as few
+    winding numbers as it can. `distance`: the tile's unsigned distances, `brick_dist` its bricks'.
 
     w is harmonic away from the surface, so a cell the surface cannot reach whose eight corners all
     agree by more than WINDING_MARGIN takes their answer: first each brick whose centre is farther
     from the mesh than its half diagonal plus a voxel, then each 2^3-voxel sub-brick of the bricks
     left, with the same rule (its centre's distance bounded below by its voxels' exact distances,
     less half a voxel diagonal), its corners summed only where needed. Every other voxel sums its
-    own winding number.
+    own winding number. Corners are points of grid-wide lattices (a tile's top corners are its upper
+    neighbour's bottom ones, summed again the same way), so the answer does not depend on the tiling.
     """
     nx, ny, nz = dims
     beta = np.float32(beta)
 
-    def winding_at(base, spacing, shape, index, report=False):
-        """Winding numbers at the lattice points base + (x, y, z) * spacing, flat index x fastest."""
+    def winding_at(base, spacing, shape, z_offset, index):
+        """Winding numbers at the lattice points base + (x, y, z_offset + z) * spacing, for flat
+        indices into `shape` (z, y, x)."""
         index = np.ascontiguousarray(index, np.int32)
         if len(index) == 0:
             return np.empty(0, np.float32)
@@ -253,41 +290,43 @@ def _winding_sign(rt, bvh, wide, packets, beta, origin, h, dims, distance, brick
         for start in range(0, len(index), CHUNK_ITEMS):
             count = min(CHUNK_ITEMS, len(index) - start)
             rt.run("sdf_winding_points", (count,), wide, expand, packets, beta, base, np.float32(spacing),
-                   lattice, np.int32(start), np.int32(len(index)), device_index, out)
-            if report:
-                progress(count)
+                   lattice, np.int32(z_offset), np.int32(start), np.int32(len(index)), device_index, out)
         return rt.to_host(out, (len(index),), np.float32)
 
-    expand = rt.to_device(bvh.expansion)
-    cells = brick_dist.shape
-    corners = (cells[0] + 1, cells[1] + 1, cells[2] + 1)
-    coarse = winding_at(origin, BRICK * h, corners, np.arange(np.prod(corners))).reshape(corners)
+    def corners_of(cells, base, spacing, z_offset):
+        """The corner lattice (cells + 1 per axis) with w summed at the corners of the `cells` set
+        (NaN elsewhere: those cells are not decided by their corners)."""
+        lattice = (cells.shape[0] + 1, cells.shape[1] + 1, cells.shape[2] + 1)
+        needed = np.zeros(lattice, bool)
+        for dz, dy, dx in np.ndindex(2, 2, 2):
+            needed[dz:dz + cells.shape[0], dy:dy + cells.shape[1], dx:dx + cells.shape[2]] |= cells
+        w = np.full(lattice, np.nan, np.float32)
+        listed = np.flatnonzero(needed)
+        w.reshape(-1)[listed] = winding_at(base, spacing, lattice, z_offset, listed)
+        return w
+
     clear = brick_dist > np.float32((BRICK * math.sqrt(3.0) / 2.0 + 1.0) * h)
+    coarse = corners_of(clear, origin, BRICK * h, tile.bz)
     state = np.where(clear, _corner_vote(coarse), -1)  # per brick: 1 inside, 0 outside, -1 open
 
-    sub = (-(-nz // 2), -(-ny // 2), -(-nx // 2))
+    depth = tile.z1 - tile.z0
+    sub = (-(-depth // 2), -(-ny // 2), -(-nx // 2))  # the tile's sub-bricks (z0 is even)
     nearest = np.full((2 * sub[0], 2 * sub[1], 2 * sub[2]), -np.inf, np.float32)
-    nearest[:nz, :ny, :nx] = distance
+    nearest[:depth, :ny, :nx] = distance
     nearest = np.maximum(nearest[0::2], nearest[1::2])  # pairwise: numpy's multi-axis max is slow
     nearest = np.maximum(nearest[:, 0::2], nearest[:, 1::2])
     nearest = np.maximum(nearest[:, :, 0::2], nearest[:, :, 1::2])
     open_brick = _expand(state, 2, sub) < 0
     sub_clear = open_brick & (nearest - math.sqrt(3.0) / 2.0 * h > (math.sqrt(3.0) + 1.0) * h)
-    fine_shape = (sub[0] + 1, sub[1] + 1, sub[2] + 1)
-    needed = np.zeros(fine_shape, bool)
-    for dz, dy, dx in np.ndindex(2, 2, 2):
-        needed[dz:dz + sub[0], dy:dy + sub[1], dx:dx + sub[2]] |= sub_clear
-    fine = np.full(fine_shape, np.nan, np.float32)
-    listed = np.flatnonzero(needed)
-    fine.reshape(-1)[listed] = winding_at(origin, 2 * h, fine_shape, listed)
+    fine = corners_of(sub_clear, origin, 2 * h, tile.z0 // 2)
     sub_state = np.where(sub_clear, _corner_vote(fine), -1)
 
-    voxel_state = _expand(state, BRICK, (nz, ny, nx))
-    voxel_state = np.where(voxel_state < 0, _expand(sub_state, 2, (nz, ny, nx)), voxel_state)
+    voxel_state = _expand(state, BRICK, (depth, ny, nx))
+    voxel_state = np.where(voxel_state < 0, _expand(sub_state, 2, (depth, ny, nx)), voxel_state)
     inside = voxel_state == 1
     rest = np.flatnonzero(voxel_state < 0)
     centre = origin + np.array([0.5, 0.5, 0.5, 0.0], np.float32) * h
-    inside.reshape(-1)[rest] = np.abs(winding_at(centre, h, (nz, ny, nx), rest, report=True)) > 0.5
+    inside.reshape(-1)[rest] = np.abs(winding_at(centre, h, (depth, ny, nx), tile.z0, rest)) > 0.5
     return inside
 
 

@@ -26,6 +26,7 @@
 #define WIDTH 8
 #define NODE_FIELDS 16
 #define PACKET_FIELDS 32
+#define CANDIDATES 32  /* leaves listed per brick, at most: envbake/sdf.py */
 #define INV_4PI 0.0795774715459476678f
 
 /* PoCL calls clamp, fmin, fmax, fabs, select, any, atan2 and vstore8 out of line: the hot paths
@@ -151,34 +152,155 @@ inline float3 voxel_centre(int4 v, float4 origin, float h)
     return origin.xyz + ((float3)((float)v.x, (float)v.y, (float)v.z) + 0.5f) * h;
 }
 
-/* Distance from the centre of each brick (first brick = brick_offset): the per-brick upper bound. */
-__kernel void sdf_brick_distance(__global const float8 *wide, __global const float8 *packets,
-                                 float4 origin, float h, int4 bricks, int brick_offset,
-                                 __global float *brick_dist, __global int *brick_leaf)
+/* packet_dist2, with the offset p - q to each lane's closest point q. */
+inline float8 packet_offset(float3 p, __global const float8 *k, float8 *ox, float8 *oy, float8 *oz)
 {
-    int b = get_global_id(0) + brick_offset;
-    if (b >= bricks.x * bricks.y * bricks.z) return;
+    float8 px = (float8)(p.x) - k[0], py = (float8)(p.y) - k[1], pz = (float8)(p.z) - k[2];
+    float8 h = px * k[15] + py * k[16] + pz * k[17];
+    float8 s_ab = px * k[18] + py * k[19] + pz * k[20];
+    float8 s_bc = px * k[21] + py * k[22] + pz * k[23];
+    float8 s_ca = px * k[24] + py * k[25] + pz * k[26];
+    int8 inside = (s_ab >= 0.0f) & (s_bc >= k[27]) & (s_ca >= k[28]);
+    float8 t = clamp01_8((px * k[3] + py * k[4] + pz * k[5]) * k[12]);
+    float8 ex = px - t * k[3], ey = py - t * k[4], ez = pz - t * k[5];
+    float8 edge = ex * ex + ey * ey + ez * ez;
+    float8 cx = ex, cy = ey, cz = ez;
+    t = clamp01_8((px * k[6] + py * k[7] + pz * k[8]) * k[13]);
+    ex = px - t * k[6]; ey = py - t * k[7]; ez = pz - t * k[8];
+    float8 e2 = ex * ex + ey * ey + ez * ez;
+    int8 nearer = e2 < edge;
+    edge = nearer ? e2 : edge; cx = nearer ? ex : cx; cy = nearer ? ey : cy; cz = nearer ? ez : cz;
+    float8 bx = px - k[3], by = py - k[4], bz = pz - k[5];
+    t = clamp01_8((bx * k[9] + by * k[10] + bz * k[11]) * k[14]);
+    ex = bx - t * k[9]; ey = by - t * k[10]; ez = bz - t * k[11];
+    e2 = ex * ex + ey * ey + ez * ez;
+    nearer = e2 < edge;
+    edge = nearer ? e2 : edge; cx = nearer ? ex : cx; cy = nearer ? ey : cy; cz = nearer ? ez : cz;
+    *ox = inside ? h * k[15] : cx;
+    *oy = inside ? h * k[16] : cy;
+    *oz = inside ? h * k[17] : cz;
+    return inside ? h * h : edge;
+}
+
+/* Unit offsets (gradients of the distance) from a packet's triangles to p; 0 where p touches one. */
+inline void unit8(float8 d2, float8 *ox, float8 *oy, float8 *oz)
+{
+    float8 inv = d2 > 0.0f ? rsqrt(d2) : (float8)(0.0f);
+    *ox *= inv; *oy *= inv; *oz *= inv;
+}
+
+/* The leaf packets that can hold the nearest triangle of a voxel within `spread` of p (per axis at
+ * most e), into list[0 .. CANDIDATES-1]; returns how many, or -1 where more than CANDIDATES.
+ * d = the distance from p to the mesh, reached at `leaf`. A voxel v has d(v) <= d + |v - p|, so its
+ * nearest triangle lies within d + 2 spread of p: those leaves (ancestors pruned by their bounds)
+ * are the first cut. Away from the surface (d > 2 spread) a second: distance to a triangle is
+ * convex, with curvature at most 1 / distance, so with g = its gradient at p,
+ *   d(v, t) >= d(p, t) + g_t . (v - p)   and   d(v, near) <= d + g_near . (v - p) + spread^2 / (2 (d - spread))
+ * for the nearest triangle `near`; a triangle t with d(p, t) - d > sum |g_t - g_near| e + spread^2 /
+ * (2 (d - spread)) is farther than `near` from every voxel. That leaves one or a few leaves where a
+ * shell of width 2 spread around p would hold hundreds. `slack` covers float32 rounding. */
+inline int nearest_candidates(float3 p, float d, int leaf, float spread, float e, float slack,
+                              __global const float8 *wide, __global const float8 *packets, __global int *list)
+{
+    float reach = d + 2.0f * spread + slack;
+    float reach2 = reach * reach;
+    bool far = d > 2.0f * spread;
+    float3 g_near = (float3)(0.0f);
+    if (far) {
+        float8 ox, oy, oz;
+        float8 d2 = packet_offset(p, packets + PACKET_FIELDS * leaf, &ox, &oy, &oz);
+        unit8(d2, &ox, &oy, &oz);
+        float m = min8(d2);
+        float gx[WIDTH], gy[WIDTH], gz[WIDTH], dd[WIDTH];
+        store8f(ox, gx); store8f(oy, gy); store8f(oz, gz); store8f(d2, dd);
+        for (int c = 0; c < WIDTH; ++c)
+            if (dd[c] == m) { g_near = (float3)(gx[c], gy[c], gz[c]); break; }
+    }
+    float curve = far ? spread * spread / (2.0f * (d - spread)) : 0.0f;
+    int stack[STACK];
+    int sp = 0, n = 0;
+    stack[sp++] = 0;
+    while (sp > 0) {
+        int node = stack[--sp];
+        if (node < 0) {
+            __global const float8 *k = packets + PACKET_FIELDS * ~node;
+            float8 ox, oy, oz;
+            float8 d2 = packet_offset(p, k, &ox, &oy, &oz);
+            int8 near = d2 <= reach2;
+            if (far) {
+                unit8(d2, &ox, &oy, &oz);
+                float8 tilt = (abs8(ox - g_near.x) + abs8(oy - g_near.y) + abs8(oz - g_near.z)) * e;
+                near &= sqrt(d2) - d <= tilt + curve + slack;
+            }
+            if (!any(near)) continue;
+            if (n == CANDIDATES) return -1;
+            list[n++] = ~node;
+            continue;
+        }
+        __global const float8 *w = wide + NODE_FIELDS * node;
+        float lb[WIDTH];
+        int child[WIDTH];
+        store8f(child_dist2(p, w), lb);
+        store8i(as_int8(w[14]), child);
+        for (int c = 0; c < WIDTH; ++c)
+            if (lb[c] <= reach2) stack[sp++] = child[c];
+    }
+    return n;
+}
+
+/* Per brick b = brick_offset + work-item (the bricks of one tile): the distance from its centre, the
+ * leaf that holds it, and the leaves its voxels' nearest triangles can lie in (nearest_candidates;
+ * count -1: too many, each voxel searches the tree). */
+__kernel void sdf_brick_distance(__global const float8 *wide, __global const float8 *packets,
+                                 float4 origin, float h, int4 bricks, int brick_offset, int tile_bricks,
+                                 __global float *brick_dist, __global int *brick_leaf,
+                                 __global int *candidate_count, __global int *candidates)
+{
+    int t = get_global_id(0);
+    if (t >= tile_bricks) return;
+    int b = t + brick_offset;
     int4 c = (int4)(b % bricks.x, (b / bricks.x) % bricks.y, b / (bricks.x * bricks.y), 0);
     float3 p = origin.xyz + (convert_float3(c.xyz) + 0.5f) * (BRICK * h);
     int nearest = 0;
-    brick_dist[b] = sqrt(nearest_dist2(p, INFINITY, &nearest, wide, packets));
-    brick_leaf[b] = nearest;
+    float d = sqrt(nearest_dist2(p, INFINITY, &nearest, wide, packets));
+    brick_dist[t] = d;
+    brick_leaf[t] = nearest;
+    float e = 0.5f * (BRICK - 1) * h;  /* voxel centres lie within e of p along each axis */
+    candidate_count[t] = nearest_candidates(p, d, nearest, 1.7320508f * e, e, 0.05f * h, wide, packets,
+                                            candidates + CANDIDATES * t);
 }
 
-/* Unsigned distance of every voxel. The search starts from the exact distance to the leaf nearest
- * the brick's centre: a true upper bound, and usually within a hair of the answer. */
+/* Unsigned distance of every voxel of a tile (work-item 0 = the first voxel of brick brick_offset;
+ * dist holds the tile's z layers from z_offset). Where the brick listed its candidate leaves the
+ * voxel takes the nearest of them; else it searches the tree from the exact distance to the leaf
+ * nearest the brick's centre: a true upper bound, and usually within a hair of the answer. */
 __kernel void sdf_voxel_distance(__global const float8 *wide, __global const float8 *packets,
-                                 float4 origin, float h, int4 dims, int4 bricks, int item_offset,
-                                 __global const int *brick_leaf, __global float *dist)
+                                 float4 origin, float h, int4 dims, int4 bricks, int brick_offset,
+                                 int tile_items, int z_offset, __global const int *brick_leaf,
+                                 __global const int *candidate_count, __global const int *candidates,
+                                 __global float *dist)
 {
+    int item = get_global_id(0);
+    if (item >= tile_items) return;
     int brick;
     int4 v;
-    if (!brick_voxel(get_global_id(0) + item_offset, dims, bricks, &brick, &v)) return;
+    if (!brick_voxel(item + BRICK_VOXELS * brick_offset, dims, bricks, &brick, &v)) return;
+    int t = brick - brick_offset;
     float3 p = voxel_centre(v, origin, h);
-    int leaf = brick_leaf[brick];
-    float bound = min8(packet_dist2(p, packets + PACKET_FIELDS * leaf));
-    float best = nearest_dist2(p, bound, &leaf, wide, packets);
-    dist[(v.z * dims.y + v.y) * dims.x + v.x] = sqrt(best);
+    int n = candidate_count[t];
+    float best;
+    if (n >= 0) {
+        __global const int *list = candidates + CANDIDATES * t;
+        best = INFINITY;
+        for (int k = 0; k < n; ++k) {
+            float d2 = min8(packet_dist2(p, packets + PACKET_FIELDS * list[k]));
+            best = d2 < best ? d2 : best;
+        }
+    } else {
+        int leaf = brick_leaf[t];
+        best = nearest_dist2(p, min8(packet_dist2(p, packets + PACKET_FIELDS * leaf)), &leaf, wide, packets);
+    }
+    dist[((v.z - z_offset) * dims.y + v.y) * dims.x + v.x] = sqrt(best);
 }
 
 /* Sum of the solid angles of a leaf packet's triangles seen from p (Van Oosterom & Strackee 1983);
@@ -245,19 +367,19 @@ inline float winding_number(float3 p, float beta2, __global const float8 *wide,
     return omega * INV_4PI;
 }
 
-/* Winding numbers at listed points of a lattice: point index[i] (x fastest over `dims`) sits at
- * base + (x, y, z) * spacing. The host lists brick corners, sub-brick corners and the voxels
- * that neither decides (envbake/sdf.py _winding_sign). */
+/* Winding numbers at listed points of a lattice: point index[i] (x fastest over `dims`, z counted
+ * from z_offset) sits at base + (x, y, z) * spacing. The host lists brick corners, sub-brick corners
+ * and the voxels that neither decides, a tile at a time (envbake/sdf.py _winding_sign). */
 __kernel void sdf_winding_points(__global const float8 *wide, __global const float8 *expand,
                                  __global const float8 *packets, float beta, float4 base,
-                                 float spacing, int4 dims, int item_offset, int count,
+                                 float spacing, int4 dims, int z_offset, int item_offset, int count,
                                  __global const int *index, __global float *winding)
 {
     int i = get_global_id(0) + item_offset;
     if (i >= count) return;
     int j = index[i];
     float3 p = base.xyz + (float3)((float)(j % dims.x), (float)((j / dims.x) % dims.y),
-                                   (float)(j / (dims.x * dims.y))) * spacing;
+                                   (float)(j / (dims.x * dims.y) + z_offset)) * spacing;
     winding[i] = winding_number(p, beta * beta, wide, expand, packets);
 }
 
@@ -283,34 +405,49 @@ inline float pick_axis(float3 v, int axis)
     return axis == 0 ? v.x : (axis == 1 ? v.y : v.z);
 }
 
-/* One row of voxels along `axis` per work-item: every triangle the row's line crosses flips bit
- * `axis` of the voxels before the crossing, so bit = parity of crossings toward +infinity. */
+/* One row of voxels along `axis` per work-item, over the tile's z layers z0 .. z0 + depth - 1: every
+ * triangle the row's line crosses flips bit `axis` of the voxels before the crossing, so bit = parity
+ * of crossings toward +infinity. Rows along x and y lie inside the tile. A row along z is cut by the
+ * tiles, which come top (high z) first: this tile takes the crossings whose voxel count c falls in
+ * its layers (c >= z0, and c < z0 + depth unless it is the top tile), carry[row] holds the parity of
+ * those above it, which flips the whole segment, and gains this tile's. The tree search skips nodes
+ * whose z extent lies more than a voxel beyond the tile (their crossings are counted elsewhere). */
 __kernel void sdf_parity(__global const float4 *tris, __global const float4 *box,
                          __global const uint *leaf_start, int leaf_base,
-                         float4 origin, float h, int4 dims, int axis, __global uchar *bits)
+                         float4 origin, float h, int4 dims, int axis, int z0, int depth,
+                         __global uchar *carry, __global uchar *bits)
 {
     int row = get_global_id(0);
     int u = (axis + 1) % 3, w = (axis + 2) % 3;
-    int nd[3] = {dims.x, dims.y, dims.z};
+    int nd[3] = {dims.x, dims.y, depth};
     int stride[3] = {1, dims.x, dims.x * dims.y};
     if (row >= nd[u] * nd[w]) return;
     int iu = row % nd[u], iw = row / nd[u];
+    int gu = iu + (u == 2 ? z0 : 0), gw = iw + (w == 2 ? z0 : 0);  /* grid indices */
     float o[3] = {origin.x, origin.y, origin.z};
     float3 q;
-    float qu = o[u] + (iu + 0.5f) * h, qw = o[w] + (iw + 0.5f) * h;
+    float qu = o[u] + (gu + 0.5f) * h, qw = o[w] + (gw + 0.5f) * h;
     q = axis == 0 ? (float3)(0.0f, qu, qw) : (axis == 1 ? (float3)(qw, 0.0f, qu) : (float3)(qu, qw, 0.0f));
     float2 p = drop_axis(q, axis);
     int base = iu * stride[u] + iw * stride[w];
     uchar flip = (uchar)(1 << axis);
-    int n = nd[axis];
+    int n = axis == 2 ? dims.z : nd[axis];
+    bool along_z = axis == 2;
+    int lo = along_z ? z0 : 0;             /* the segment: grid indices lo .. hi - 1 */
+    int hi = along_z ? z0 + depth : n;
+    int top = !along_z || hi >= n;          /* counts c >= hi belong to this segment too */
+    float z_lo = o[2] + (lo - 1.5f) * h, z_hi = o[2] + (hi + 1.5f) * h;
+    uchar passed = 0;                       /* parity of this tile's crossings (carry for the next) */
 
     int stack[STACK];
     int sp = 0;
     stack[sp++] = 0;
     while (sp > 0) {
         int node = stack[--sp];
-        float2 lo = drop_axis(box[2 * node].xyz, axis), hi = drop_axis(box[2 * node + 1].xyz, axis);
-        if (p.x < lo.x || p.x > hi.x || p.y < lo.y || p.y > hi.y) continue;
+        float3 blo = box[2 * node].xyz, bhi = box[2 * node + 1].xyz;
+        float2 lo2 = drop_axis(blo, axis), hi2 = drop_axis(bhi, axis);
+        if (p.x < lo2.x || p.x > hi2.x || p.y < lo2.y || p.y > hi2.y) continue;
+        if (along_z && (bhi.z < z_lo || (!top && blo.z > z_hi))) continue;
         if (node < leaf_base) {
             stack[sp++] = 2 * node + 1;
             stack[sp++] = 2 * node + 2;
@@ -333,8 +470,18 @@ __kernel void sdf_parity(__global const float4 *tris, __global const float4 *box
             /* voxels whose centre lies before the crossing: i + 0.5 < (at - o) / h */
             float k = ceil((at - o[axis]) / h - 0.5f);
             int count = (int)clamp(k, 0.0f, (float)n);
-            for (int i = 0; i < count; ++i)
-                bits[base + i * stride[axis]] ^= flip;
+            if (count < lo || (!top && count >= hi)) continue;
+            if (along_z) passed ^= flip;
+            int end_i = count < hi ? count : hi;
+            for (int i = lo; i < end_i; ++i)
+                bits[base + (i - lo) * stride[axis]] ^= flip;
         }
+    }
+    if (along_z) {
+        uchar above = carry[row];
+        if (above)
+            for (int i = 0; i < depth; ++i)
+                bits[base + i * stride[2]] ^= above;
+        carry[row] = above ^ passed;
     }
 }
