@@ -11,12 +11,18 @@ Rows:
                    (a process that only imports envbake.cli), mesh load, BVH build, distance kernels
                    (bake without sign less the BVH), winding sign (bake less bake without sign), and
                    encode + write (sdf() less bake).
+  sdf_bunny_scaling_N128/256/512  whole process at each N (median of 3; 1 at N = 512), each as a
+                   ratio to the previous N; at N = 512 also the process's peak memory (ru_maxrss)
+                   beside the size of the file it writes.
+  sdf_bunny_kernels_N*  each kernel's time inside one in-process bake (the queue drained after
+                   every launch), the host's share (bake less kernels) and the tiles baked.
   sdf_accuracy_*   every voxel of an N = 32 grid (R32F) against Open3D's exact unsigned distance and
                    the exact winding number (tests/reference/sdf.py, sum of solid angles).
 """
 
 from __future__ import annotations
 
+import subprocess
 import sys
 import tempfile
 import time
@@ -79,7 +85,63 @@ def _split(mesh) -> dict:
     return t
 
 
+_PEAK = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True); "
+         "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024)")
+
+
+def _kernel_times(mesh, n) -> dict:
+    """Seconds per kernel in one bake at N = n (each launch waited for), and the rest (host)."""
+    from envbake import runtime, sdf
+
+    rt = runtime.get()
+    plain, spent = rt.run, {}
+
+    def timed(name, *args, **kw):
+        rt.finish()
+        t = time.perf_counter()
+        event = plain(name, *args, **kw)
+        rt.finish()
+        spent[name] = spent.get(name, 0.0) + time.perf_counter() - t
+        return event
+
+    tiles = []
+    rt.run = timed
+    try:
+        t = time.perf_counter()
+        sdf.bake(mesh, sdf.SdfOptions(resolution=n), progress=lambda done, total: tiles.append(done))
+        whole = time.perf_counter() - t
+    finally:
+        rt.run = plain
+    return {**{f"{k}_s": v for k, v in spent.items()}, "host_s": whole - sum(spent.values()),
+            "bake_s": whole, "tiles": len(tiles)}
+
+
+def run_scaling(report):
+    """The 69k bunny at N = 128, 256, 512: whole process, ratio per doubling, peak memory, kernels."""
+    from envbake.mesh import load_mesh
+
+    mesh = load_mesh(BUNNY)
+    previous = None
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "bunny_sdf.ktx2"
+        time_process(envbake_cmd("sdf", BUNNY, "-o", out, "--resolution", 16), repeat=1)  # warm the cache
+        for n in (128, 256, 512):
+            cmd = envbake_cmd("sdf", BUNNY, "-o", out, "--resolution", n)
+            t = time_process(cmd, repeat=3 if n < 512 else 1)
+            row = {"envbake_s": t}
+            if previous:
+                row["cost_over_previous_N"] = t / previous
+            if n == 512:
+                peak = subprocess.run([sys.executable, "-c", _PEAK, *map(str, cmd)], check=True,
+                                      capture_output=True, text=True).stdout
+                row.update(peak_mb=int(peak.split()[-1]) / 2 ** 20, output_file_mb=out.stat().st_size / 2 ** 20)
+            report(f"sdf_bunny_scaling_N{n}", **row)
+            report(f"sdf_bunny_kernels_N{n}", **_kernel_times(mesh, n))
+            previous = t
+
+
 def run(report):
+    run_scaling(report)
     from envbake import sdf
     from envbake.mesh import load_mesh
 
