@@ -1,6 +1,7 @@
 """cli: the `envbake` command — maps flags onto the library's option dataclasses, nothing more.
 
-Exit codes: 0 success, 1 bad input or runtime failure (one line on stderr), 2 usage error.
+Exit codes: 0 success, 1 bad input or runtime failure (one line on stderr; a file system error
+too: the path and the system's reason), 2 usage error, 130 / 143 stopped by SIGINT / SIGTERM.
 """
 
 from __future__ import annotations
@@ -8,6 +9,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import signal
 import sys
 import threading
 from contextlib import contextmanager
@@ -53,9 +55,13 @@ def _progress(quiet: bool, desc: str):
 
 
 def _run(fn):
-    """Call fn(); EnvbakeError → one line on stderr and exit 1 (OptionError: exit 2, a usage error)."""
+    """Call fn(); EnvbakeError → one line on stderr and exit 1 (OptionError: exit 2, a usage error).
+    A failure (or an interrupt) takes back the outputs fn() had written and the folders it made."""
+    from .fileio import undo_on_failure
+
     try:
-        return fn()
+        with undo_on_failure():
+            return fn()
     except EnvbakeError as exc:
         click.echo(f"envbake: error: {exc}", err=True)
         sys.exit(2 if isinstance(exc, OptionError) else 1)
@@ -285,6 +291,8 @@ def build_command(manifest, jobs, as_json, dry_run, force, keep_going, cache, de
     """Bake what changed in a manifest (envbake.toml): incremental, parallel, cached."""
     from .build import BuildOptions, ManifestError, build, format_text
 
+    global _interrupted_note
+    _interrupted_note = BUILD_INTERRUPTED
     _quiet(quiet)
     options = BuildOptions(jobs=jobs, force=force, keep_going=keep_going, dry_run=dry_run, cache=cache,
                            device=device)
@@ -300,7 +308,7 @@ def build_command(manifest, jobs, as_json, dry_run, force, keep_going, cache, de
         click.echo(f"envbake: error: {exc}", err=True)
         sys.exit(1)
     except KeyboardInterrupt:
-        click.echo("envbake: interrupted; finished outputs are kept, run again to resume", err=True)
+        click.echo(f"envbake: {BUILD_INTERRUPTED}", err=True)
         sys.exit(130)
     for job in result.jobs:  # a pipeline's log shows stderr: every failure is there too
         if job.status == "failed" and job.error:
@@ -400,26 +408,67 @@ def preview_command(path, output, lut_file, exposure, size, columns, samples, ch
         click.echo(f"{result.path}: {result.kind} preview, {result.image.shape[1]}x{result.image.shape[0]}")
 
 
-def run() -> None:
-    """The `envbake` command: main(), then an exit that skips the interpreter's teardown. Every
-    output is written, synced and renamed by then; the teardown (PoCL's worker threads, hundreds
-    of MB of arrays) took 0.04 s of a 1 s bake."""
+BUILD_INTERRUPTED = "interrupted; finished outputs are kept, run again to resume"
+_interrupted_note = "interrupted; nothing of this run was kept"  # build says otherwise
+
+
+def _command() -> int:
+    """main() as an exit status; a file system error anywhere is one line and exit 1."""
     try:
         main()
     except SystemExit as exc:
         code = exc.code
+    except OSError as exc:  # one the commands did not turn into an EnvbakeError themselves
+        from .fileio import os_error_text
+
+        click.echo(f"envbake: error: {os_error_text(exc)}", err=True)
+        return 1
     else:
         code = 0
     if code is not None and not isinstance(code, int):
         click.echo(code, err=True)
         code = 1
+    return code or 0
+
+
+def _stop(signum, frame) -> None:
+    """SIGINT / SIGTERM: remove what is unfinished (fileio.abort: temporary files, a command's
+    outputs, build's workers and stage folders) and exit 128 + the signal's number at once."""
+    from . import fileio
+
+    tty = sys.stderr.isatty()
+    stderr = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    for fd in (1, 2):  # the command's thread, still running, says nothing more (a worker it lost)
+        os.dup2(devnull, fd)
+    fileio.abort()
+    note = f"envbake: {_interrupted_note} ({signal.Signals(signum).name})\n"
+    os.write(stderr, (("\n" if tty else "") + note).encode())  # a newline ends the progress bar's
+    os._exit(128 + signum)
+
+
+def run() -> None:
+    """The `envbake` command: main() on a thread, then an exit that skips the interpreter's teardown.
+
+    The command runs on a thread so that the main thread, waiting for it, takes SIGINT and SIGTERM
+    at once: Python runs a signal handler only in the main thread and between its bytecodes, and a
+    bake's thread spends seconds inside single device, decode or encode calls. Every output is
+    written, synced and renamed by the end; the teardown (PoCL's worker threads, hundreds of MB of
+    arrays) took 0.04 s of a 1 s bake."""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _stop)
+    status = []
+    command = threading.Thread(target=lambda: status.append(_command()), name="envbake-command")
+    command.start()
+    command.join()
+    code = status[0] if status else 1
     for thread in threading.enumerate():  # a device still opening (after a bad input) finishes first
         if thread is not threading.main_thread() and not thread.daemon:
             thread.join()
     logging.shutdown()
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(code or 0)
+    os._exit(code)
 
 
 if __name__ == "__main__":

@@ -81,7 +81,7 @@ def cubemap(source, output, options: CubemapOptions = CUBEMAP_DEFAULTS,
     shapes = Texture("cube", [np.broadcast_to(np.float16(0), (6, n >> i, n >> i, 4)) for i in range(count)],
                      options.format)
     offsets = ktx2.level_offsets(shapes)
-    with StreamedFile(output) as file:
+    with StreamedFile(output, size=ktx2.file_size(shapes)) as file:  # a disk without room: refused now
         def put_face(level: int, face: int, texels: np.ndarray):
             data = formats.encode(options.format, texels)
             file.put(offsets[level] + face * data.nbytes, data)

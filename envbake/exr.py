@@ -44,7 +44,7 @@ import numpy as np
 from . import __version__
 from .cube import direction_to_face, face_direction, sample_cube_bilinear
 from .errors import EnvbakeError, InputError, OptionError
-from .fileio import atomic_path
+from .fileio import atomic_path, check_space
 from .formats import FORMATS, HALF_MAX
 from .hdri import oiio_error
 from .texture import Texture
@@ -67,6 +67,7 @@ _PIXEL_TYPES = {"rgba16f": "half", "rg16f": "half", "r16f": "half",
                 "rgba32f": "float", "rg32f": "float", "r32f": "float"}
 _CHANNEL_NAMES = {4: ("R", "G", "B", "A"), 2: ("R", "G"), 1: ("Y",)}
 _LOSSLESS = ("none", "rle", "zips", "zip", "piz")
+EXR_OVERHEAD = 1 << 16  # headers and tile offset tables: a few kB at the sizes envbake writes
 
 
 def write(path, texture: Texture, options: ExrOptions = EXR_DEFAULTS) -> Path:
@@ -91,6 +92,11 @@ def write(path, texture: Texture, options: ExrOptions = EXR_DEFAULTS) -> Path:
         images = list(texture.levels[:1]) if len(texture.levels) == 1 else _mip_chain(texture.levels)
     if pixel_type == "half":  # beyond 65504 a half is Inf
         images = [np.clip(img, -HALF_MAX, HALF_MAX) for img in images]
+    # OpenImageIO 3.1 hangs for good when a tiled (mip-mapped) EXR write meets a full disk, so the
+    # disk must hold the texels uncompressed (OpenEXR stores a block that does not shrink as it is)
+    # plus the headers and tile tables before the write starts.
+    raw = sum(img.shape[0] * img.shape[1] * len(_CHANNEL_NAMES[texture.channels]) for img in images)
+    check_space(path, raw * (2 if pixel_type == "half" else 4) + EXR_OVERHEAD)
     with atomic_path(path) as tmp:
         _write_images(path, tmp, images, pixel_type, _CHANNEL_NAMES[texture.channels],
                       texture.kind == "cube", texture.metadata, options)

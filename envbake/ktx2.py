@@ -124,6 +124,12 @@ def level_offsets(texture: Texture) -> list[int]:
     return _level_offsets(head, _level_sizes(texture), _alignment(fmt))
 
 
+def file_size(texture: Texture) -> int:
+    """The bytes write() writes for `texture` without supercompression (levels come last in a
+    KTX2 file, the largest at the end); from the levels' shapes alone, as level_offsets."""
+    return max(offset + size for offset, size in zip(level_offsets(texture), _level_sizes(texture)))
+
+
 def _level_sizes(texture: Texture) -> list[int]:
     """Each level's bytes, uncompressed, from its shape alone."""
     fmt = FORMATS[texture.format]

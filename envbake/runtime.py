@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import EnvbakeError
-from .fileio import write_json
+from .fileio import no_abort, track_temp, write_json
 
 BUILD_OPTIONS = "-cl-std=CL1.2"
 _INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"\s*$', re.MULTILINE)
@@ -274,15 +274,23 @@ class Runtime:
             log_lines = [line for line in str(exc).splitlines() if "error" in line.lower()]
             raise EnvbakeError(f"internal: OpenCL build failed on {d.name}: "
                                f"{log_lines[-1].strip() if log_lines else 'see the build log'}") from exc
+        tmp = None
         try:
             binary = prg.get_info(cl.program_info.BINARIES)[0]
             path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+            with no_abort():  # an interrupt removes it
+                fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+                track_temp(tmp)
             with os.fdopen(fd, "wb") as f:
                 f.write(binary)
             os.replace(tmp, path)
+            tmp = None
         except (OSError, cl.Error):
             pass  # a cache we cannot write only costs time
+        finally:
+            if tmp is not None:  # a full disk: no half-written binary left in the cache
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
         return prg
 
     # -- buffers ---------------------------------------------------------------------------

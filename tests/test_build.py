@@ -343,7 +343,7 @@ def test_interrupting_the_build_keeps_finished_outputs_and_the_next_run_resumes(
     _wait_for(pause / "b_cube.ktx2.paused", proc)
     proc.send_signal(signum)
     out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 130, err
+    assert proc.returncode == 128 + signum, err  # 130 SIGINT, 143 SIGTERM
     assert "interrupted" in err
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["a_cube.ktx2", "a_cube.ktx2.json"]
     _no_partial_files(tmp_path)

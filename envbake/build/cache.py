@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from .. import __version__
-from ..fileio import write_json
+from ..fileio import no_abort, track_temp, write_json
 from .manifest import Job, written_by
 from .stage import move_into_place, new_stage, output_name
 from .state import sha256
@@ -78,7 +78,9 @@ def store_in_cache(root: Path, cache: Path, job: Job) -> None:
             os.rename(entry, aside / "entry")
             shutil.rmtree(aside, ignore_errors=True)
     cache.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=cache, prefix=".tmp-"))
+    with no_abort():  # an interrupt removes it (fileio.abort)
+        tmp = Path(tempfile.mkdtemp(dir=cache, prefix=".tmp-"))
+        track_temp(tmp)
     try:
         parent = (root / job.output).parent
         files = {}

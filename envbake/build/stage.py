@@ -9,6 +9,7 @@ import socket
 import tempfile
 from pathlib import Path
 
+from ..fileio import OutputError, make_folders, no_abort, track_temp
 from .manifest import Job
 
 STAGE_PREFIX = ".envbake-stage-"
@@ -18,8 +19,14 @@ def new_stage(root: Path, job: Job) -> Path:
     """A fresh stage folder beside the job's destination; its name carries host and pid so a later
     build can tell a dead build's leftovers from a live one's."""
     parent = (root / job.output).parent
-    parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(dir=parent, prefix=f"{STAGE_PREFIX}{_host()}-{os.getpid()}-"))
+    make_folders(parent, root / job.output)
+    try:
+        with no_abort():  # an interrupt removes it (fileio.abort)
+            stage = Path(tempfile.mkdtemp(dir=parent, prefix=f"{STAGE_PREFIX}{_host()}-{os.getpid()}-"))
+            track_temp(stage)
+    except OSError as exc:
+        raise OutputError(root / job.output, exc.strerror or str(exc)) from None
+    return stage
 
 
 def remove_stale_stages(root: Path, jobs: list[Job]) -> None:
@@ -53,11 +60,12 @@ def move_into_place(root: Path, stage: Path, job: Job, previous: dict) -> None:
     job wrote last time but not this time (e.g. a skybox turned off)."""
     parent = (root / job.output).parent
     outputs = []
-    for rel in _staged_files(stage):
-        target = parent / rel
-        target.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(stage / rel, target)
-        outputs.append(output_name(root, target))
+    with no_abort():  # an interrupt waits for the job's files to be in place together
+        for rel in _staged_files(stage):
+            target = parent / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(stage / rel, target)
+            outputs.append(output_name(root, target))
     shutil.rmtree(stage, ignore_errors=True)
     for old in set(previous) - set(outputs):
         with contextlib.suppress(OSError):

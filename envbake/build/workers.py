@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 from .. import runtime
 from ..errors import EnvbakeError
+from ..fileio import on_abort
 from .cache import store_in_cache
 from .manifest import KINDS, Job
 from .stage import move_into_place, new_stage
@@ -39,6 +40,8 @@ def run_workers(root: Path, jobs: list[Job], options: BuildOptions, cache: Path 
     queue = deque(jobs)
     workers: list[_Worker] = []
     stop = False
+    # SIGINT / SIGTERM in the command line (fileio.abort, from the main thread): stop them at once
+    forget = on_abort(lambda: [worker.kill() for worker in list(workers)])
     try:
         while True:
             workers = [w for w in workers if w.job or w.process.is_alive()]
@@ -81,6 +84,7 @@ def run_workers(root: Path, jobs: list[Job], options: BuildOptions, cache: Path 
                 worker.job = worker.stage = None
                 finished(job)
     finally:
+        forget()
         for worker in workers:
             worker.close()
 
@@ -135,6 +139,13 @@ class _Worker:
             shutil.rmtree(self.stage, ignore_errors=True)
         self.conn.close()
 
+    def kill(self):
+        """Stop the process now (SIGKILL: whatever it is in; its files are all in the stage folder,
+        which the interrupt removes next) and wait until it is gone."""
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            self.process.kill()
+            self.process.join(2)
+
 
 def default_jobs(jobs: list[Job]) -> int:
     with contextlib.suppress(EnvbakeError):
@@ -146,6 +157,7 @@ def default_jobs(jobs: list[Job]) -> int:
 def _worker_main(conn, root: str, threads: int) -> None:
     """A worker: take (kind, inputs, output, options) tasks from the pipe and answer None or an error."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt stops
+    _die_with_parent()
     # N workers on the PoCL CPU device: each gets cores/N threads instead of one per core.
     os.environ.setdefault("POCL_MAX_PTHREAD_COUNT", str(threads))
     os.chdir(root)
@@ -173,6 +185,20 @@ def _worker_main(conn, root: str, threads: int) -> None:
         except Exception as exc:  # a bug, not bad input: still one job's failure, not the build's
             error = f"{inputs[0] if inputs else output}: internal error: {type(exc).__name__}: {exc}"
         conn.send((error, warnings.messages))
+
+
+def _die_with_parent() -> None:
+    """Linux: have the kernel send SIGKILL to this worker when the build that started it ends
+    (even by SIGKILL), so that no worker bakes on as an orphan. Elsewhere workers see the pipe
+    close once their job is done."""
+    import ctypes
+    import sys
+
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        if os.getppid() == 1:  # the parent was already gone before prctl
+            os._exit(1)
 
 
 class _Collect(logging.Handler):
