@@ -54,6 +54,7 @@ _lock = threading.RLock()
 _temps: set[str] = set()  # temporary files and folders in flight
 _undo: list[tuple[str, str]] | None = None  # ("file" | "folder", path) made by the running command
 _on_abort: list = []  # callables, run first by abort() (build: stop the worker processes)
+_made: list[str] = []  # every folder make_folders made: abort() removes those left empty
 
 
 def track_temp(path) -> None:
@@ -105,6 +106,7 @@ def make_folders(folder: Path, target) -> None:
             except OSError as exc:
                 raise OutputError(target, os_error_text(exc, path)) from None
             _record("folder", path)
+            _made.append(str(path))
 
 
 def free_bytes(folder: Path) -> int:
@@ -213,6 +215,9 @@ def abort() -> None:
                 os.unlink(path)
     if _undo is not None:
         _take_back(_undo)
+    for folder in reversed(_made):  # build's output folders that no finished job filled
+        with contextlib.suppress(OSError):
+            os.rmdir(folder)
 
 
 @contextlib.contextmanager

@@ -303,4 +303,4 @@ def test_a_signal_stops_a_build_and_its_workers_at_once(tmp_path, big_hdri, sign
     _check_stopped(proc, err, signum, stopped, pids)
     assert "finished outputs are kept" in err
     assert _leftovers(tmp_path) == []
-    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+    assert not (tmp_path / "out").exists()  # made for the stage folders, left empty: gone
