@@ -133,6 +133,26 @@ def test_a_read_only_disk_is_one_line_and_leaves_nothing(small_disk):
     assert list(small_disk.iterdir()) == []
 
 
+def test_a_folder_no_one_may_write_to_is_one_line_and_leaves_nothing(tmp_path):
+    """chmod does not stop root; the immutable flag does (EPERM)."""
+    import shutil
+
+    if shutil.which("chattr") is None or os.geteuid() != 0:
+        pytest.skip("needs chattr (e2fsprogs) and root to make a folder immutable")
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    if subprocess.run(["chattr", "+i", str(locked)], capture_output=True).returncode != 0:
+        pytest.skip("needs chattr +i, which this file system refuses (tmpfs); ext4 takes it")
+    try:
+        proc = run_cli("lut", "--size", 16, "-o", locked / "lut.ktx2")
+        _one_error_line(proc, f"{locked}/lut.ktx2: cannot write: Operation not permitted")
+        proc = run_cli("lut", "--size", 16, "-o", locked / "sub" / "lut.ktx2")
+        _one_error_line(proc, f"{locked}/sub/lut.ktx2: cannot write: {locked}/sub: Operation not permitted")
+        assert list(locked.iterdir()) == []
+    finally:
+        subprocess.run(["chattr", "-i", str(locked)], check=False)
+
+
 def test_a_path_through_a_file_is_one_line_and_leaves_nothing(tmp_path):
     (tmp_path / "notes").write_text("a file")
     proc = run_cli("cubemap", SAMPLE_HDRI, "--size", 8, "-o", "notes/deeper/sky.ktx2", cwd=tmp_path)
@@ -199,7 +219,7 @@ def _alive(pid: int) -> bool:
 
 def _interrupt(cmd: list, cwd: Path, signum: int, ready, timeout: float = 120.0):
     """Start `cmd`, send `signum` once ready(pid) holds, and return (proc, stderr, seconds from the
-    signal to the exit, the pids of every process the command had started)."""
+    signal to the exit, the pids of the processes it had started still running 1 s after its exit)."""
     proc = subprocess.Popen([sys.executable, "-m", "envbake", *map(str, cmd)], cwd=cwd, stdin=subprocess.DEVNULL,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     seen: set[int] = set()
@@ -215,25 +235,30 @@ def _interrupt(cmd: list, cwd: Path, signum: int, ready, timeout: float = 120.0)
         proc.send_signal(signum)
         proc.wait(timeout=30)  # a hang guard only; the time is reported
         stopped = time.monotonic() - sent
+        assert seen or cmd[0] != "build", "no worker seen"
+        # before reading stderr: an orphan holding it open would keep the read waiting until it ends
+        end = time.monotonic() + 1.0
+        while any(_alive(p) for p in seen) and time.monotonic() < end:
+            time.sleep(0.02)
+        orphans = [p for p in seen if _alive(p)]
+        for pid in orphans:
+            os.kill(pid, signal.SIGKILL)
     finally:
         if proc.poll() is None:
             proc.kill()
-    return proc, proc.stderr.read(), stopped, seen
+    return proc, proc.stderr.read(), stopped, orphans
 
 
 def _report(what: str, signum: int, seconds: float) -> None:
     print(f"\n{what}: {signal.Signals(signum).name} stopped it in {seconds:.2f} s")
 
 
-def _check_stopped(proc, err: str, signum: int, stopped: float, pids: set[int]):
+def _check_stopped(proc, err: str, signum: int, stopped: float, orphans: list[int]):
     assert proc.returncode == 128 + signum, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("envbake: interrupted"), err
     assert stopped < 3.0, f"took {stopped:.2f} s to stop"  # a hang guard, not a speed test
-    end = time.monotonic() + 3.0  # the kernel's SIGKILL of a worker is delivered, not waited for
-    while any(_alive(p) for p in pids) and time.monotonic() < end:
-        time.sleep(0.02)
-    assert not [p for p in pids if _alive(p)], "processes left running"
+    assert not orphans, "processes left running"
 
 
 def _after(seconds: float, condition):
@@ -271,10 +296,10 @@ CASES = {
 def test_a_signal_stops_a_bake_at_once_and_leaves_nothing(tmp_path, big_hdri, case, signum):
     args, when = CASES[case]
     src = os.path.realpath(big_hdri)
-    proc, err, stopped, pids = _interrupt([a.format(src=src) if isinstance(a, str) else a for a in args],
-                                          tmp_path, signum, when(src))
+    proc, err, stopped, orphans = _interrupt([a.format(src=src) if isinstance(a, str) else a for a in args],
+                                             tmp_path, signum, when(src))
     _report(case, signum, stopped)
-    _check_stopped(proc, err, signum, stopped, pids)
+    _check_stopped(proc, err, signum, stopped, orphans)
     assert list(tmp_path.iterdir()) == []  # out/ was the command's: gone with what was in it
 
 
@@ -297,10 +322,24 @@ def test_a_signal_stops_a_build_and_its_workers_at_once(tmp_path, big_hdri, sign
     def both_reading(pid):  # each worker has its input open
         return inputs <= set().union(*(_open_files(child) for child in _descendants(pid)))
 
-    proc, err, stopped, pids = _interrupt(["build", "-j", 2], tmp_path, signum, _after(0.1, both_reading))
+    proc, err, stopped, orphans = _interrupt(["build", "-j", 2], tmp_path, signum, _after(0.1, both_reading))
     _report("build -j 2, both workers reading", signum, stopped)
-    assert len(pids) >= 2  # the workers (and multiprocessing's resource tracker)
-    _check_stopped(proc, err, signum, stopped, pids)
+    _check_stopped(proc, err, signum, stopped, orphans)
     assert "finished outputs are kept" in err
     assert _leftovers(tmp_path) == []
     assert not (tmp_path / "out").exists()  # made for the stage folders, left empty: gone
+
+
+def test_a_build_killed_outright_leaves_no_worker_baking_on(tmp_path, big_hdri):
+    (tmp_path / "hdri").mkdir()
+    os.link(big_hdri, tmp_path / "hdri" / "a.exr")
+    (tmp_path / "envbake.toml").write_text(BIG_BUILD)
+    source = str(tmp_path / "hdri" / "a.exr")
+
+    def reading(pid):
+        return any(source in _open_files(child) for child in _descendants(pid))
+
+    proc, err, stopped, orphans = _interrupt(["build", "-j", 1], tmp_path, signal.SIGKILL, _after(0.1, reading))
+    assert proc.returncode == -signal.SIGKILL
+    # PR_SET_PDEATHSIG: the kernel kills the worker with its build (its bake alone takes seconds more)
+    assert not orphans, "a worker bakes on as an orphan"
