@@ -9,8 +9,9 @@ system's drivers through an ICD folder of our own (OCL_ICD_VENDORS, the machine'
 OCLGRIND_CHECK_API=1; and on the default device (PoCL here). A case fails on any Oclgrind report
 (they go to stderr), when a kernel it names did not run, or when an output differs from the
 default device's by more than 2e-3 relative. A kernel added to kernels/*.cl needs a line in CASES
-(test_every_kernel_has_a_case says so). Not OCLGRIND_UNINITIALIZED: Oclgrind 21.10 crashes with it
-and flags every USE_HOST_PTR buffer (docs/runtime.md, Oclgrind).
+(test_every_kernel_has_a_case says so). Each case runs a third time on Oclgrind with
+OCLGRIND_UNINITIALIZED=1 (a read of memory no one wrote), around four bugs of Oclgrind 21.10's
+plugin (UNINITIALIZED below; docs/runtime.md, Oclgrind).
 """
 
 from __future__ import annotations
@@ -34,6 +35,33 @@ SYSTEM_VENDORS = Path("/etc/OpenCL/vendors")
 RTOL = 2e-3
 CHECKS = {"OCLGRIND_DATA_RACES": "1", "OCLGRIND_CHECK_API": "1"}
 COUNTS = {"OCLGRIND_INST_COUNTS": "1"}  # the counts name each kernel that ran (on stdout)
+# OCLGRIND_UNINITIALIZED=1 (the plugin that flags a value computed from memory nobody wrote) in a run
+# of its own, around four bugs of Oclgrind 21.10's plugin, none changing a result (docs/runtime.md,
+# Oclgrind; docs/oclgrind_uninitialized.py reproduces each on a minimal kernel):
+# 1. its shadow memory pool is per host thread, made with the context: a kernel enqueued from another
+#    thread segfaults, and open_early opens the device on one: the context on the main thread;
+# 2. it never learns that a USE_HOST_PTR buffer's memory holds values, so every read of one is
+#    "uninitialised": wrap copies the array in (COPY_HOST_PTR) and out (to_host), as on a GPU;
+# 3. its shufflevector shadow reads out of bounds at an undef mask lane (segfaults or false reports),
+#    a shuffle LLVM's optimiser makes of `v.x + v.y` on a float2: kernels built unoptimised;
+# 4. a released buffer's shadow stays, and the next buffer in its slot inherits its size (writes
+#    past it are lost and read back as uninitialised): no buffer is released.
+UNINITIALIZED = {"OCLGRIND_UNINITIALIZED": "1", "OCLGRIND_BUILD_OPTIONS": "-cl-opt-disable"}  # 3
+UNINITIALIZED_PRELUDE = """
+import sys
+from envbake import runtime
+runtime.open_early = lambda *args, **kw: None  # 1
+runtime.Runtime.wrap = lambda self, array, writable=False: self.to_device(array, writable)  # 2
+kept = []  # 4
+def keeping(make):
+    def make_and_keep(*args, **kwargs):
+        kept.append(make(*args, **kwargs))
+        return kept[-1]
+    return make_and_keep
+runtime.Runtime.to_device = keeping(runtime.Runtime.to_device)
+runtime.Runtime.empty = keeping(runtime.Runtime.empty)
+"""
+RUN_CLI = "sys.argv[0] = 'envbake'\nfrom envbake.__main__ import run\nrun()\n"
 _RAN = re.compile(r"^Instructions executed for kernel '(\w+)':$", re.MULTILINE)
 
 
@@ -47,6 +75,7 @@ class Case:
                               # kernels no bake reaches at a size the simulator runs in seconds)
     build_options: str = ""   # OCLGRIND_BUILD_OPTIONS for this case's Oclgrind run
     counts: bool = True       # check `kernels` ran by Oclgrind's instruction counts
+    uninitialized: bool = True  # also run with OCLGRIND_UNINITIALIZED (False: the reason at its line)
 
 
 def case(name, args, kernels, **kw):
@@ -85,8 +114,10 @@ CASES = [
     case("prefilter-exact-irradiance-sh9", "prefilter {in}/sky.exr --size 8 --format rgba32f -o {out}",
          f"{PREFILTER} prefilter_exact irradiance_row_sums irradiance_face_sums irradiance_rows "
          "project_sh9_rows", output="out"),
+    # not under OCLGRIND_UNINITIALIZED: 70 s more unoptimised, and the Beckmann window's case runs
+    # the same two kernels with it
     case("prefilter-cascade", "-", f"{PREFILTER} prefilter_scale prefilter_combine", output="out.npy",
-         script=CASCADE_SCRIPT),
+         script=CASCADE_SCRIPT, uninitialized=False),
     case("prefilter-beckmann-window", "prefilter {in}/sky.exr --size 8 --ndf beckmann --format rgba32f "
          "--no-irradiance -o {out}", f"{PREFILTER} prefilter_scale prefilter_combine", output="out"),
     case("prefilter-fis", "prefilter {in}/sky.exr --size 16 --levels 2 --method fis --format rgba32f "
@@ -179,6 +210,19 @@ def _case_args(c: Case, inputs: Path, out: Path, device: str | None) -> list[str
     return ["-m", "envbake", *args, "-q", *(["--device", device] if device else [])]
 
 
+def _uninitialized_args(args: list[str]) -> list[str]:
+    """A case's child command line, with UNINITIALIZED_PRELUDE's work-arounds run first."""
+    if args[0] == "-m":  # -m envbake ARGS
+        return ["-c", UNINITIALIZED_PRELUDE + RUN_CLI, *args[2:]]
+    return ["-c", UNINITIALIZED_PRELUDE + args[1], *args[2:]]
+
+
+@pytest.fixture(scope="module")
+def unoptimised_programs(tmp_path_factory):
+    """A program cache for the -cl-opt-disable builds (the cache key does not hold Oclgrind's options)."""
+    return tmp_path_factory.mktemp("unoptimised-programs")
+
+
 def _files(path: Path) -> dict[str, Path]:
     if path.is_dir():
         return {p.relative_to(path).as_posix(): p for p in sorted(path.rglob("*")) if p.is_file()}
@@ -222,9 +266,10 @@ def _assert_close(got: np.ndarray, want: np.ndarray, what: str, atol_8bit: bool)
 
 
 @pytest.mark.parametrize("c", CASES, ids=lambda c: c.name)
-def test_kernels_clean_on_oclgrind(c, inputs, oclgrind_env, tmp_path):
-    (tmp_path / "oclgrind").mkdir()
-    (tmp_path / "default").mkdir()
+def test_kernels_clean_on_oclgrind(c, inputs, oclgrind_env, unoptimised_programs, tmp_path):
+    runs = ["oclgrind", "uninitialized"] if c.uninitialized else ["oclgrind"]
+    for folder in [*runs, "default"]:
+        (tmp_path / folder).mkdir()
     checked = dict(oclgrind_env, **CHECKS, **(COUNTS if c.counts else {}))
     if c.build_options:  # and a program cache of its own: the key does not hold these options
         checked.update(OCLGRIND_BUILD_OPTIONS=c.build_options, ENVBAKE_CACHE_DIR=str(tmp_path / "programs"))
@@ -232,15 +277,21 @@ def test_kernels_clean_on_oclgrind(c, inputs, oclgrind_env, tmp_path):
     if c.counts:
         ran = set(_RAN.findall(proc.stdout))
         assert c.kernels <= ran, f"kernels that did not run on Oclgrind: {sorted(c.kernels - ran)}"
+    if c.uninitialized:
+        uninitialized = dict(oclgrind_env, **UNINITIALIZED, ENVBAKE_CACHE_DIR=str(unoptimised_programs))
+        args = _case_args(c, inputs, tmp_path / "uninitialized" / c.output, "oclgrind")
+        _run(_uninitialized_args(args), uninitialized, check_clean=True)
     _run(_case_args(c, inputs, tmp_path / "default" / c.output, None), oclgrind_env)
-    got, want = _files(tmp_path / "oclgrind" / c.output), _files(tmp_path / "default" / c.output)
-    assert sorted(got) == sorted(want)
-    for name in want:
-        if name.endswith(".bin"):  # the half encoder: the same bits as the default device's
-            assert got[name].read_bytes() == want[name].read_bytes()
-            continue
-        for k, (g, w) in enumerate(zip(_arrays(got[name]), _arrays(want[name]), strict=True)):
-            _assert_close(g, w, f"{c.name}: {name} [{k}]", atol_8bit=name.endswith(".png"))
+    want = _files(tmp_path / "default" / c.output)
+    for run in runs:
+        got = _files(tmp_path / run / c.output)
+        assert sorted(got) == sorted(want), run
+        for name in want:
+            if name.endswith(".bin"):  # the half encoder: the same bits as the default device's
+                assert got[name].read_bytes() == want[name].read_bytes(), run
+                continue
+            for k, (g, w) in enumerate(zip(_arrays(got[name]), _arrays(want[name]), strict=True)):
+                _assert_close(g, w, f"{c.name} ({run}): {name} [{k}]", atol_8bit=name.endswith(".png"))
 
 
 def test_default_device_is_hardware_with_oclgrind_registered(oclgrind_env):
