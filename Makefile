@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed-stamp
 $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[test,cluster]'
 	# An editable install byte-compiles nothing: do it now, so runs under PYTHONDONTWRITEBYTECODE
 	# do not compile every module on every start (50 ms of a no-op build).
 	$(PY) -m compileall -q envbake

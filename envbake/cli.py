@@ -279,15 +279,19 @@ def prefilter(source, output_dir, ndf, face_size, levels, method, samples, fmt, 
 @click.option("-k", "--keep-going", is_flag=True, help="After a failure, finish the other bakes.")
 @click.option("--cache", type=click.Path(file_okay=False, path_type=Path), envvar="ENVBAKE_BUILD_CACHE",
               default=None, help="Shared content-addressed cache folder (env ENVBAKE_BUILD_CACHE).")
+@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT|local:N",
+              help="Bake on a Dask cluster: an existing scheduler (needs --cache, reached by every worker "
+              "at the same path, as the manifest's folder) or a LocalCluster of N worker processes. "
+              "Needs envbake[cluster].")
 @device_option
 @quiet_option
-def build_command(manifest, jobs, as_json, dry_run, force, keep_going, cache, device, quiet):
+def build_command(manifest, jobs, as_json, dry_run, force, keep_going, cache, scheduler, device, quiet):
     """Bake what changed in a manifest (envbake.toml): incremental, parallel, cached."""
     from .build import BuildOptions, ManifestError, build, format_text
 
     _quiet(quiet)
     options = BuildOptions(jobs=jobs, force=force, keep_going=keep_going, dry_run=dry_run, cache=cache,
-                           device=device)
+                           device=device, scheduler=scheduler)
     try:
         with _progress(quiet, "build") as progress:
             result = build(manifest, options, progress)
@@ -298,7 +302,7 @@ def build_command(manifest, jobs, as_json, dry_run, force, keep_going, cache, de
         sys.exit(2)
     except EnvbakeError as exc:
         click.echo(f"envbake: error: {exc}", err=True)
-        sys.exit(1)
+        sys.exit(2 if isinstance(exc, OptionError) else 1)
     except KeyboardInterrupt:
         click.echo("envbake: interrupted; finished outputs are kept, run again to resume", err=True)
         sys.exit(130)

@@ -36,13 +36,16 @@ moving into place), cache (the content-addressed store), workers (the local proc
 
 from __future__ import annotations
 
+import contextlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 from .. import __version__
+from ..errors import OptionError
 from .cache import cache_has, copy_from_cache
+from .cluster import Cluster, check_scheduler
 from .manifest import KINDS, Job, ManifestError, plan
 from .stage import STAGE_PREFIX, remove_stale_stages
 from .state import STATE_FILE, STATE_VERSION, State, compute_keys, kernel_sources_hash, sha256
@@ -69,6 +72,10 @@ class BuildOptions:
     """Folder of a content-addressed store shared between builds and machines (None: no cache)."""
     device: str | None = None
     """OpenCL device for bakes that do not name one (see envbake.runtime)."""
+    scheduler: object = None
+    """Bake on a Dask cluster instead of local processes: "tcp://HOST:PORT" (an existing scheduler;
+    needs `cache`), "local:N" (a LocalCluster of N worker processes) or a distributed.Client.
+    Needs the extra envbake[cluster]; see cluster.py."""
 
 
 BUILD_DEFAULTS = BuildOptions()
@@ -103,8 +110,23 @@ def build(manifest, options: BuildOptions = BUILD_DEFAULTS, progress: Progress |
     """
     manifest = Path(manifest)
     root = manifest.resolve().parent
+    if options.scheduler is not None:
+        if options.jobs is not None:
+            raise OptionError("--jobs is for local worker processes: with --scheduler the cluster decides")
+        check_scheduler(options.scheduler, options.cache)
     jobs = plan(manifest, keep_going=options.keep_going, device=options.device)
     cache = Path(options.cache).resolve() if options.cache is not None else None
+    with contextlib.ExitStack() as cleanup:
+        cluster = None
+        if options.scheduler is not None:  # started on first use: a build baking nothing starts nothing
+            cluster = Cluster(options.scheduler, root, cache)
+            cleanup.callback(cluster.close)
+        _build(root, jobs, options, cache, cluster, progress)
+    return BuildResult(manifest, jobs)
+
+
+def _build(root: Path, jobs: list[Job], options: BuildOptions, cache: Path | None, cluster: Cluster | None,
+           progress: Progress | None) -> None:
     state = State(root / STATE_FILE)
     remove_stale_stages(root, jobs)
     done = 0
@@ -122,7 +144,7 @@ def build(manifest, options: BuildOptions = BUILD_DEFAULTS, progress: Progress |
     to_bake: list[Job] = []
     stop = False
     with sigterm_as_interrupt():
-        compute_keys(root, jobs)
+        compute_keys(root, jobs, *([cluster.device_identity] if cluster else []))
         for job in jobs:
             if job.status == "failed":
                 stop = stop or not options.keep_going
@@ -146,10 +168,10 @@ def build(manifest, options: BuildOptions = BUILD_DEFAULTS, progress: Progress |
         if options.dry_run:
             for job in to_bake:
                 job.status = "would-bake"
+        elif to_bake and not stop and cluster is not None:
+            cluster.run(to_bake, options, state, finished)
         elif to_bake and not stop:
             run_workers(root, to_bake, options, cache, state, finished)
-    return BuildResult(manifest, jobs)
-
 
 
 def format_text(result: BuildResult, quiet: bool = False) -> str:

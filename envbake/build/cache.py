@@ -69,30 +69,45 @@ def copy_from_cache(root: Path, cache: Path, job: Job, previous: dict) -> None:
 def store_in_cache(root: Path, cache: Path, job: Job) -> None:
     """Copy a job's outputs into the cache: staged in a temp folder inside the cache, then renamed
     into place as a whole; if another build stored the key first, theirs is kept."""
-    entry = _cache_entry(cache, job.key)
-    if (entry / "entry.json").is_file():
-        if _cache_entry_intact(entry, root / job.output):
-            return
-        with contextlib.suppress(OSError):  # move a damaged entry aside (atomically), then replace it
-            aside = Path(tempfile.mkdtemp(dir=cache, prefix=".tmp-damaged-"))
-            os.rename(entry, aside / "entry")
-            shutil.rmtree(aside, ignore_errors=True)
+    if keep_existing(cache, job.key, root / job.output):
+        return
     cache.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=cache, prefix=".tmp-"))
     try:
         parent = (root / job.output).parent
-        files = {}
         for out in job.outputs:
             rel = (root / out).relative_to(parent).as_posix()
             (tmp / "files" / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(root / out, tmp / "files" / rel)
-            files[rel] = sha256(tmp / "files" / rel)
-        write_json(tmp / "entry.json", {"key": job.key, "kind": job.kind, "envbake_version": __version__,
-                                        "files": files})
-        entry.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            os.rename(tmp, entry)
-        except OSError:
-            pass  # another build won the race: keep its entry
+        publish_entry(cache, job.key, job.kind, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def keep_existing(cache: Path, key: str, target: Path) -> bool:
+    """Whether the cache holds an intact entry for `key` (a job with output `target`); a damaged
+    one is moved aside (atomically) so that a new one can take its place."""
+    entry = _cache_entry(cache, key)
+    if (entry / "entry.json").is_file():
+        if _cache_entry_intact(entry, target):
+            return True
+        with contextlib.suppress(OSError):
+            aside = Path(tempfile.mkdtemp(dir=cache, prefix=".tmp-damaged-"))
+            os.rename(entry, aside / "entry")
+            shutil.rmtree(aside, ignore_errors=True)
+    return False
+
+
+def publish_entry(cache: Path, key: str, kind: str, tmp: Path) -> None:
+    """Make the temp folder `tmp` (inside the cache, holding files/) the entry of `key`: write its
+    entry.json, then rename it into place as a whole; if another build stored the key first, theirs
+    is kept (the local pool and the cluster's workers both store this way)."""
+    files = {p.relative_to(tmp / "files").as_posix(): sha256(p)
+             for p in sorted((tmp / "files").rglob("*")) if p.is_file()}
+    write_json(tmp / "entry.json", {"key": key, "kind": kind, "envbake_version": __version__, "files": files})
+    entry = _cache_entry(cache, key)
+    entry.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.rename(tmp, entry)
+    except OSError:
+        pass  # another build won the race: keep its entry

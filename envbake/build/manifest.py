@@ -49,11 +49,19 @@ class Job:
     """What the stage logged as warnings (e.g. NaN texels replaced, a mesh that is not watertight)."""
     digests: dict[str, str] = field(default_factory=dict)
     """sha256 of outputs already checked while placing them (copied from the cache), by output path."""
+    worker: str | None = None
+    """On a cluster: the Dask worker that baked the job; queue_seconds from submitting it to its
+    result less run_seconds, the bake on the worker."""
+    queue_seconds: float = 0.0
+    run_seconds: float = 0.0
 
     def record(self) -> dict:
-        return {"kind": self.kind, "inputs": self.inputs, "outputs": self.outputs, "status": self.status,
-                "seconds": round(self.seconds, 3), "error": self.error, "warnings": self.warnings,
-                "key": self.key, "line": self.line}
+        record = {"kind": self.kind, "inputs": self.inputs, "outputs": self.outputs, "status": self.status,
+                  "seconds": round(self.seconds, 3), "error": self.error, "warnings": self.warnings,
+                  "key": self.key, "line": self.line}
+        if self.worker is not None:
+            record.update(worker=self.worker, queue_s=round(self.queue_seconds, 3), run_s=round(self.run_seconds, 3))
+        return record
 
 
 

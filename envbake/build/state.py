@@ -17,9 +17,11 @@ STATE_FILE = ".envbake-build.json"
 STATE_VERSION = 1
 
 
-def compute_keys(root: Path, jobs: list[Job]) -> None:
-    """Each job's key; a job whose input cannot be read fails here, naming the file."""
+def compute_keys(root: Path, jobs: list[Job], device_identity=None) -> None:
+    """Each job's key; a job whose input cannot be read fails here, naming the file.
+    `device_identity(spec)` names the device the bakes will run on (a cluster asks its workers)."""
     kernels = kernel_sources_hash()
+    device_identity = device_identity or runtime.device_identity
     devices: dict[str | None, dict] = {}
     contents: dict[str, str] = {}
     for job in jobs:
@@ -33,7 +35,7 @@ def compute_keys(root: Path, jobs: list[Job]) -> None:
                 hashes.append([rel, contents[rel]])
             spec = getattr(job.options, "device", None)
             if spec not in devices:
-                devices[spec] = runtime.device_identity(spec)  # outputs are byte-identical per device
+                devices[spec] = device_identity(spec)  # outputs are byte-identical per device
         except EnvbakeError as exc:
             job.status, job.error = "failed", str(exc)
             continue

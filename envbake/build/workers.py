@@ -161,18 +161,24 @@ def _worker_main(conn, root: str, threads: int) -> None:
         if task is None:
             return
         kind, inputs, output, options = task
-        module_name, function, _, _, _ = KINDS[kind]
         warnings.messages = []
-        try:
-            bake = getattr(importlib.import_module(module_name), function)
-            bake(*inputs, output, options)
-            _pause_for_tests(output)
-            error = None
-        except EnvbakeError as exc:
-            error = str(exc)
-        except Exception as exc:  # a bug, not bad input: still one job's failure, not the build's
-            error = f"{inputs[0] if inputs else output}: internal error: {type(exc).__name__}: {exc}"
+        error = bake_one(kind, inputs, output, options)
         conn.send((error, warnings.messages))
+
+
+def bake_one(kind: str, inputs: list[str], output: str, options) -> str | None:
+    """Run one bake (relative inputs read from the working directory); None, or its error message.
+    Both executors call it: the local pool's workers and the cluster's tasks (cluster.py)."""
+    module_name, function, _, _, _ = KINDS[kind]
+    try:
+        bake = getattr(importlib.import_module(module_name), function)
+        bake(*inputs, output, options)
+        _pause_for_tests(output)
+        return None
+    except EnvbakeError as exc:
+        return str(exc)
+    except Exception as exc:  # a bug, not bad input: still one job's failure, not the build's
+        return f"{inputs[0] if inputs else output}: internal error: {type(exc).__name__}: {exc}"
 
 
 class _Collect(logging.Handler):

@@ -1,0 +1,274 @@
+"""envbake build --scheduler: the same bytes as a local build from a Dask LocalCluster of 2 worker
+processes, skipped and cached runs, a killed worker losing nothing, a bad input failing once, and a
+one-line error without the extra. One cluster serves the module (its start costs seconds)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from envbake import build as eb
+from envbake.build import BuildOptions, cluster as eb_cluster
+from envbake.build.state import STATE_FILE
+
+from .conftest import run_cli
+from .test_build import CUBE_OBJ, _hdri, _no_partial_files, _tree
+
+distributed = pytest.importorskip("distributed", reason="needs Dask's distributed (pip install 'envbake[cluster]')")
+
+# Ten bakes of the four kinds, small enough to bake in well under a second each.
+MANIFEST = """[[bake]]
+kind = "cubemap"
+inputs = "hdri/*.exr"
+output = "out/{stem}_cube.ktx2"
+face_size = 16
+
+[[bake]]
+kind = "prefilter"
+inputs = ["hdri/a.exr", "hdri/b.exr"]
+output = "out/{stem}_ibl"
+face_size = 16
+samples = 8
+skybox = true
+
+[[bake]]
+kind = "sdf"
+inputs = "meshes/*.obj"
+output = "out/{stem}_sdf.ktx2"
+resolution = 8
+
+[[bake]]
+kind = "lut"
+output = "out/brdf_lut.ktx2"
+size = 16
+samples = 4
+"""
+BAKES = 10
+
+
+def _mesh(path: Path, scale: float) -> None:
+    """The unit cube of test_build, stretched along x."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lines = [f"v {float(line.split()[1]) * scale} {' '.join(line.split()[2:])}" if line.startswith("v ") else line
+             for line in CUBE_OBJ.splitlines()]
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.fixture(scope="module")
+def sources(tmp_path_factory) -> Path:
+    """The input files, written once: an EXR's bytes vary from one write to the next, and its sha256
+    is in the sidecars."""
+    folder = tmp_path_factory.mktemp("inputs")
+    for i, name in enumerate("abcd"):
+        _hdri(folder / "hdri" / f"{name}.exr", i)
+    for i, name in enumerate(("box", "slab", "tall")):
+        _mesh(folder / "meshes" / f"{name}.obj", 1.0 + 0.5 * i)
+    return folder
+
+
+def _project(root: Path, sources: Path, manifest: str = MANIFEST) -> Path:
+    shutil.copytree(sources, root, dirs_exist_ok=True)
+    (root / "envbake.toml").write_text(manifest)
+    return root / "envbake.toml"
+
+
+@pytest.fixture(scope="module")
+def client():
+    """A LocalCluster of 2 worker processes, one thread each, as `--scheduler local:2` starts it."""
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, env={"POCL_MAX_PTHREAD_COUNT": "1"})
+    client = distributed.Client(cluster)
+    yield client
+    client.close()
+    cluster.close()
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, sources):
+    """The manifest's outputs from a local build with -j 2."""
+    root = tmp_path_factory.mktemp("local")
+    result = eb.build(_project(root, sources), BuildOptions(jobs=2))
+    assert result.counts() == {"baked": BAKES}
+    return _tree(root / "out")
+
+
+def _statuses(result) -> list[str]:
+    return [job.status for job in result.jobs]
+
+
+def _entries(cache: Path) -> list[Path]:
+    return sorted(p for p in cache.glob("??/*") if p.is_dir())
+
+
+def test_outputs_match_a_local_build_then_skip_then_copy_from_a_warm_cache(tmp_path, sources, client, reference):
+    manifest = _project(tmp_path / "p", sources)
+    cache = tmp_path / "cache"
+    result = eb.build(manifest, BuildOptions(scheduler=client, cache=cache))
+    assert _statuses(result) == ["baked"] * BAKES
+    assert len(reference) == 26 and _tree(tmp_path / "p" / "out") == reference
+    assert {job.worker for job in result.jobs} <= set(map(str, client.cluster.workers))
+    record = result.jobs[0].record()
+    assert record["run_s"] > 0 and record["queue_s"] >= 0 and record["worker"]
+    assert len(_entries(cache)) == BAKES
+    _no_partial_files(tmp_path)
+
+    # The state file is written as a local build writes it: a second run skips everything.
+    assert _statuses(eb.build(manifest, BuildOptions(scheduler=client, cache=cache))) == ["skipped"] * BAKES
+    # A warm cache and no outputs: every bake is copied, none reaches the cluster.
+    shutil.rmtree(tmp_path / "p" / "out")
+    (tmp_path / "p" / STATE_FILE).unlink()
+    result = eb.build(manifest, BuildOptions(scheduler=client, cache=cache))
+    assert _statuses(result) == ["cached"] * BAKES and all(job.worker is None for job in result.jobs)
+    assert _tree(tmp_path / "p" / "out") == reference
+
+
+def test_the_cli_with_local_n_needs_no_cache_and_reports_workers_in_json(tmp_path, sources, reference):
+    _project(tmp_path, sources)
+    proc = run_cli("build", "--json", "--scheduler", "local:2", cwd=tmp_path, check=0)
+    doc = json.loads(proc.stdout)
+    assert doc["counts"] == {"baked": BAKES}
+    assert all(j["worker"] and j["run_s"] > 0 and j["queue_s"] >= 0 for j in doc["jobs"])
+    assert len({j["worker"] for j in doc["jobs"]}) == 2
+    assert _tree(tmp_path / "out") == reference
+    assert sorted(p.name for p in tmp_path.iterdir()) == [STATE_FILE, "envbake.toml", "hdri", "meshes", "out"]
+    assert json.loads(run_cli("build", "--json", "--scheduler", "local:2", cwd=tmp_path, check=0).stdout)["counts"] \
+        == {"skipped": BAKES}
+
+
+def test_a_killed_worker_loses_nothing_and_nothing_is_placed_twice(tmp_path, sources, client, reference, monkeypatch):
+    manifest = _project(tmp_path / "p", sources)
+    cache, pause = tmp_path / "cache", tmp_path / "pause"
+    pause.mkdir()
+    names = [Path(job.output).name for job in eb.plan(manifest)]
+    victim = "a_ibl"  # every other bake goes through the pause hook at once
+    for name in names:
+        if name != victim:
+            (pause / f"{name}.go").touch()
+    placed: list[str] = []
+    copy = eb_cluster.copy_from_cache
+
+    def counting_copy(root, cache_, job, previous):
+        placed.append(job.output)
+        return copy(root, cache_, job, previous)
+
+    monkeypatch.setattr(eb_cluster, "copy_from_cache", counting_copy)
+    name = eb.PAUSE_ENV  # a lambda, pickled by value: os.environ.__setitem__ would set a copy's
+    client.run(lambda: os.environ.__setitem__(name, str(pause)))
+    try:
+        box: dict = {}
+
+        def build():
+            try:
+                box["result"] = eb.build(manifest, BuildOptions(scheduler=client, cache=cache))
+            except BaseException as exc:  # noqa: BLE001 - reported by the asserts below
+                box["error"] = exc
+
+        thread = threading.Thread(target=build)
+        thread.start()
+        paused = pause / f"{victim}.paused"
+        end = time.monotonic() + 90
+        while not paused.exists():
+            assert time.monotonic() < end and thread.is_alive(), f"the bake never paused: {box}"
+            time.sleep(0.05)
+        time.sleep(0.1)
+        pid = int(paused.read_text())
+        assert pid != os.getpid()
+        os.kill(pid, signal.SIGKILL)  # its outputs are written into a temp folder in the cache
+        paused.unlink()
+        end = time.monotonic() + 90
+        while not paused.exists():  # the task runs again, on a worker that holds the pause hook too
+            assert time.monotonic() < end and thread.is_alive(), f"the bake did not run again: {box}"
+            time.sleep(0.05)
+        assert int(paused.read_text()) != pid
+        (pause / f"{victim}.go").touch()
+        thread.join(120)
+        assert not thread.is_alive()
+    finally:
+        client.run(lambda: os.environ.pop(name, None))
+    result = box["result"]
+    assert _statuses(result) == ["baked"] * BAKES
+    assert sorted(placed) == sorted(job.output for job in result.jobs)  # each placed exactly once
+    assert _tree(tmp_path / "p" / "out") == reference
+    assert len(_entries(cache)) == BAKES
+    _no_partial_files(tmp_path)  # neither the outputs nor the cache holds a stage or a temp folder
+    client.wait_for_workers(2, timeout=60)  # the nanny restarted the killed one: later tests have two
+
+
+def test_a_corrupt_mesh_fails_once_with_its_message_and_keep_going_finishes_the_rest(tmp_path, sources, client, reference):
+    manifest = _project(tmp_path / "p", sources)
+    (tmp_path / "p" / "meshes" / "slab.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n")
+    result = eb.build(manifest, BuildOptions(scheduler=client, cache=tmp_path / "cache", keep_going=True))
+    assert result.exit_code == 1
+    failed = [job for job in result.jobs if job.status == "failed"]
+    assert [job.output for job in failed] == ["out/slab_sdf.ktx2"]
+    assert failed[0].error == "meshes/slab.obj: a face refers to a vertex that does not exist"
+    assert failed[0].worker  # it ran on a worker, once: Dask saw a value, not an exception to retry
+    assert _statuses(result).count("baked") == BAKES - 1
+    built = _tree(tmp_path / "p" / "out")
+    assert built == {k: v for k, v in reference.items() if not k.startswith("slab_sdf")}
+
+    # The CLI: that error on stderr, exit 1.
+    proc = run_cli("build", "--keep-going", "--scheduler", client.scheduler.address, "--cache", tmp_path / "cache",
+                   cwd=tmp_path / "p", check=1)
+    assert "envbake: error: meshes/slab.obj: a face refers to a vertex that does not exist" in proc.stderr
+    assert proc.stdout.splitlines()[-1] == f"{BAKES - 1} skipped, 1 failed"
+
+
+def test_keys_record_the_workers_device_not_the_clients(tmp_path, sources, client, monkeypatch):
+    manifest = _project(tmp_path / "local", sources, '[[bake]]\nkind = "lut"\noutput = "lut.ktx2"\nsize = 8\nsamples = 2\n')
+    local = eb.build(manifest, BuildOptions(jobs=1))
+    # The client believes it has another device; the workers bake on theirs, and the key says theirs.
+    real = eb_cluster.runtime.device_identity
+    monkeypatch.setattr(eb.state.runtime, "device_identity", lambda spec=None: {**real(spec), "name": "client GPU"})
+    remote = eb.build(manifest, BuildOptions(scheduler=client, cache=tmp_path / "cache", force=True))
+    assert remote.jobs[0].status == "baked" and remote.jobs[0].key == local.jobs[0].key
+    jobs = eb.plan(manifest)
+    eb.state.compute_keys(manifest.parent, jobs)
+    assert jobs[0].key != local.jobs[0].key  # what the client alone would have keyed
+
+    # A task on a worker whose device is not the one its key names refuses to bake.
+    job = remote.jobs[0]
+    expect = {"envbake": eb.__version__, "kernels": eb.kernel_sources_hash(), "device": {**real(None), "name": "other"}}
+    answer = client.submit(eb_cluster.bake_task, str(tmp_path / "local"), job.kind, [], job.output, job.options,
+                           "0" * 64, str(tmp_path / "cache2"), expect, pure=False).result()
+    assert answer["error"].startswith("lut.ktx2: worker ") and "has another device" in answer["error"]
+    assert not (tmp_path / "cache2").exists()
+
+
+def test_scheduler_errors_are_one_line(tmp_path, sources):
+    _project(tmp_path, sources)
+    proc = run_cli("build", "--scheduler", "tcp://127.0.0.1:1", cwd=tmp_path, check=2)
+    assert proc.stderr.strip().splitlines() == [
+        "envbake: error: --scheduler: a remote cluster needs --cache, a folder every worker and this machine "
+        "reach at the same path"]
+    proc = run_cli("build", "--scheduler", "lokal:2", cwd=tmp_path, check=2)
+    assert proc.stderr.strip().splitlines() == [
+        "envbake: error: --scheduler: expected tcp://HOST:PORT, local:N or a distributed.Client, not 'lokal:2'"]
+    proc = run_cli("build", "--scheduler", "local:2", "--jobs", "2", cwd=tmp_path, check=2)
+    assert "--jobs" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_without_distributed_the_scheduler_is_a_one_line_error_naming_the_extra(tmp_path, sources):
+    _project(tmp_path, sources)
+    code = ("import sys; sys.modules['distributed'] = None; sys.argv = ['envbake', *sys.argv[1:]]; "
+            "from envbake.__main__ import run; run()")
+    proc = subprocess.run([sys.executable, "-c", code, "build", "--scheduler", "local:2"], cwd=tmp_path,
+                          capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines() == [
+        "envbake: error: --scheduler needs Dask's distributed: pip install 'envbake[cluster]'"]
+    assert not (tmp_path / "out").exists()
+    # A local build needs no distributed.
+    proc = subprocess.run([sys.executable, "-c", code, "build", "-j", "1", "--quiet"], cwd=tmp_path,
+                          capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 0, proc.stderr
