@@ -102,6 +102,13 @@ def reference(tmp_path_factory, sources):
     return _tree(root / "out")
 
 
+def _read(path: Path) -> str:
+    try:
+        return path.read_text()
+    except OSError:
+        return ""
+
+
 def _statuses(result) -> list[str]:
     return [job.status for job in result.jobs]
 
@@ -272,3 +279,32 @@ def test_without_distributed_the_scheduler_is_a_one_line_error_naming_the_extra(
     proc = subprocess.run([sys.executable, "-c", code, "build", "-j", "1", "--quiet"], cwd=tmp_path,
                           capture_output=True, text=True, stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_interrupting_the_client_cancels_the_rest_and_leaves_outputs_complete_or_absent(tmp_path, sources, signum):
+    _project(tmp_path, sources, MANIFEST.split("[[bake]]\nkind = \"prefilter\"")[0])  # the four cubemaps
+    pause = tmp_path / "pause"
+    pause.mkdir()
+    for name in ("a", "b"):
+        (pause / f"{name}_cube.ktx2.go").touch()
+    env = dict(os.environ, **{eb.PAUSE_ENV: str(pause)})  # the LocalCluster's workers inherit it
+    proc = subprocess.Popen([sys.executable, "-m", "envbake", "build", "--json", "--scheduler", "local:1"],
+                            cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            stdin=subprocess.DEVNULL)
+    end = time.monotonic() + 90
+    state = tmp_path / STATE_FILE
+    while not (pause / "c_cube.ktx2.paused").exists() or '"out/b_cube.ktx2"' not in _read(state):
+        assert proc.poll() is None and time.monotonic() < end, proc.communicate()  # a and b placed, c staged
+        time.sleep(0.05)
+    proc.send_signal(signum)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
+        "a_cube.ktx2", "a_cube.ktx2.json", "b_cube.ktx2", "b_cube.ktx2.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [STATE_FILE, "envbake.toml", "hdri", "meshes", "out", "pause"]
+    _no_partial_files(tmp_path)
+    shutil.rmtree(pause)
+    doc = json.loads(run_cli("build", "--json", "--scheduler", "local:1", cwd=tmp_path, check=0).stdout)
+    assert [j["status"] for j in doc["jobs"]] == ["skipped", "skipped", "baked", "baked"]
