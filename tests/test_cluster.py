@@ -85,8 +85,7 @@ def _project(root: Path, sources: Path, manifest: str = MANIFEST) -> Path:
 @pytest.fixture(scope="module")
 def client():
     """A LocalCluster of 2 worker processes, one thread each, as `--scheduler local:2` starts it."""
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, env={"POCL_MAX_PTHREAD_COUNT": "1"})
+    cluster = eb_cluster.start_local_cluster(2)
     client = distributed.Client(cluster)
     yield client
     client.close()

@@ -43,6 +43,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("envbake")
 EXTRA = "envbake[cluster]"
 TMP_PREFIX = ".tmp-bake-"
+WAIT_FOR_WORKERS_S = 120  # an adaptive farm (dask-jobqueue) may start its first worker only now
 _ADDRESS = re.compile(r"tcp://[^\s:/]+:\d+")
 
 
@@ -67,6 +68,22 @@ def check_scheduler(scheduler, cache) -> None:
                           "machine reach at the same path")
 
 
+def start_local_cluster(workers: int):
+    """The LocalCluster of `--scheduler local:N`: N worker processes of one thread each, every one
+    with cores/N PoCL threads (as the local pool's). Workers fork from a forkserver that has
+    imported distributed once: on 2 busy cores that started 2 workers in 1.8-2.0 s against 3.5-9 s
+    spawned, and closed them in 0.05 s against 1.3-1.9 s. Dask's logs are silenced: a worker's
+    death or failure is reported as its bake's result."""
+    import dask
+    import distributed
+
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
+        return distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                        dashboard_address=None, silence_logs=logging.CRITICAL,
+                                        env={"POCL_MAX_PTHREAD_COUNT": str(threads)})
+
+
 class Cluster:
     """A Dask client for one build: connected to `scheduler`, or a LocalCluster of N worker
     processes started on first use (a build that bakes nothing starts none)."""
@@ -89,11 +106,7 @@ class Cluster:
             if not isinstance(self.scheduler, str):
                 self._client = self.scheduler
             elif self.local:
-                workers = int(self.scheduler.split(":", 1)[1])
-                threads = max(1, (os.cpu_count() or 1) // workers)  # as the local pool: cores/N each
-                self._local = distributed.LocalCluster(
-                    n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                    silence_logs=logging.ERROR, env={"POCL_MAX_PTHREAD_COUNT": str(threads)})
+                self._local = start_local_cluster(int(self.scheduler.split(":", 1)[1]))
                 self._client = distributed.Client(self._local)
             else:
                 try:
@@ -109,7 +122,10 @@ class Cluster:
             return runtime.device_identity(spec)
         if spec not in self._identities:
             client = self.client()
-            client.wait_for_workers(1, timeout=120)
+            try:
+                client.wait_for_workers(1, timeout=WAIT_FOR_WORKERS_S)
+            except TimeoutError:
+                raise EnvbakeError(f"--scheduler {self.scheduler}: no worker joined in {WAIT_FOR_WORKERS_S} s") from None
             found = client.run(_worker_identity, spec)
             kinds = {repr(sorted(i.items())): i for i in found.values()}
             if len(kinds) > 1:
