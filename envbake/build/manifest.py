@@ -119,7 +119,7 @@ def _written_paths(root: Path, job: Job) -> list[Path]:
     target = root / job.output
     preset = getattr(job.options, "preset", None)
     if preset is not None:
-        from .presets import CUBEMAP_PRESETS, PRESETS
+        from ..presets import CUBEMAP_PRESETS, PRESETS
 
         engine = (CUBEMAP_PRESETS if job.kind == "cubemap" else PRESETS)[preset]
         stem = Path(job.inputs[0]).stem if job.inputs else ""
