@@ -4,7 +4,7 @@ copied) vs up to date (the cold project run again: every bake skipped), beside t
 single commands one after another (the reference; its outputs must be byte-identical to the
 build's). Whole processes, start-up included.
 The issue's bar: the warm run costs under 5 % of the cold one.
-run_cluster: `--scheduler local:2` against `-j 2` on one manifest of 20 bakes of over 1 s each, in
+run_cluster: `--scheduler local:2` against `-j 2` on one manifest of 16 bakes of over 1 s each, in
 one run (bar: the cluster's wall time at most 1.15x the pool's), and Dask's cost per task."""
 
 from __future__ import annotations
@@ -114,15 +114,13 @@ CLUSTER_REPEAT = 3
 
 
 def _cluster_manifest(hdris: list[Path], meshes: list[Path]) -> str:
-    """20 bakes of over 1 s each on one of two workers: every HDRI prefiltered at 256² and 288²,
-    every mesh's SDF at 192³ and 224³."""
+    """16 bakes of over 1 s each on one of two workers: every HDRI prefiltered at 512², every
+    mesh's SDF at 224³ and at 256³ (at 256² a prefilter or at 192³ an SDF can take under 0.5 s)."""
     hdri_list = ", ".join(f'"{p}"' for p in hdris)
     mesh_list = ", ".join(f'"{p}"' for p in meshes)
-    text = ""
-    for face, resolution in ((256, 192), (288, 224)):
-        text += (f'[[bake]]\nkind = "prefilter"\ninputs = [{hdri_list}]\noutput = "out/{{stem}}_{face}_ibl"\n'
-                 f'face_size = {face}\n\n'
-                 f'[[bake]]\nkind = "sdf"\ninputs = [{mesh_list}]\noutput = "out/{{stem}}_{resolution}_sdf.ktx2"\n'
+    text = f'[[bake]]\nkind = "prefilter"\ninputs = [{hdri_list}]\noutput = "out/{{stem}}_ibl"\nface_size = 512\n\n'
+    for resolution in (224, 256):
+        text += (f'[[bake]]\nkind = "sdf"\ninputs = [{mesh_list}]\noutput = "out/{{stem}}_{resolution}_sdf.ktx2"\n'
                  f'resolution = {resolution}\n\n')
     return text
 
@@ -191,10 +189,11 @@ def run_cluster(report):
     cluster = statistics.median(s for s, _ in runs["cluster"])
     docs = runs["cluster"][-1][1]["jobs"]
     bakes = len(docs)
-    shortest = min(min(j["seconds"] for j in doc["jobs"]) for _, doc in runs["pool"])
+    shortest = min(j["seconds"] for mode in runs for _, doc in runs[mode] for j in doc["jobs"])
     queue = statistics.median(j["queue_s"] for _, doc in runs["cluster"] for j in doc["jobs"])
+    run = statistics.median(j["run_s"] for _, doc in runs["cluster"] for j in doc["jobs"])
     report("build --scheduler local:2 vs -j 2", bakes=bakes, pool_s=pool, cluster_s=cluster,
            ratio=cluster / pool, shortest_bake_s=shortest, identical=trees["pool"] == trees["cluster"],
-           extra_per_bake_ms=(cluster - pool) / bakes * 1e3, median_queue_s=queue)
+           extra_per_bake_ms=(cluster - pool) / bakes * 1e3, median_run_s=run, median_queue_s=queue)
     report("dask per-task cost (LocalCluster, 2 workers)", noop_round_trip_ms=latency, noop_in_flight_ms=batch,
            materialise_per_bake_ms=statistics.median(copies) * 1e3, output_mb_per_bake=megabytes / bakes)

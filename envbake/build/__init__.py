@@ -30,8 +30,13 @@ exit 2) before anything bakes; with keep_going it only fails that bake's jobs. A
 input fails its job (exit 1). Without keep_going no job starts after a failure (running ones
 finish; the rest report "not-run").
 
+On a Dask cluster (scheduler="tcp://HOST:PORT" with a shared cache, "local:N", or a
+distributed.Client; the extra envbake[cluster]) every bake is one task that bakes into the cache,
+and this process copies the results into place; see cluster.py.
+
 The package: manifest (the TOML -> jobs), state (job keys, the state file), stage (stage folders,
-moving into place), cache (the content-addressed store), workers (the local process pool).
+moving into place), cache (the content-addressed store), workers (the local process pool),
+cluster (the Dask executor).
 """
 
 from __future__ import annotations

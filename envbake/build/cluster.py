@@ -80,7 +80,8 @@ def start_local_cluster(workers: int):
     threads = max(1, (os.cpu_count() or 1) // workers)
     with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
         return distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, silence_logs=logging.CRITICAL,
+                                        dashboard_address=":0",  # any free port: another Dask may hold 8787
+                                        silence_logs=logging.CRITICAL,
                                         env={"POCL_MAX_PTHREAD_COUNT": str(threads)})
 
 
