@@ -4,7 +4,6 @@ one-line error without the extra. One cluster serves the module (its start costs
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import shutil
@@ -210,7 +209,8 @@ def test_a_killed_worker_loses_nothing_and_nothing_is_placed_twice(tmp_path, sou
     client.wait_for_workers(2, timeout=60)  # the nanny restarted the killed one: later tests have two
 
 
-def test_a_corrupt_mesh_fails_once_with_its_message_and_keep_going_finishes_the_rest(tmp_path, sources, client, reference):
+def test_a_corrupt_mesh_fails_once_with_its_message_and_keep_going_finishes_the_rest(tmp_path, sources, client,
+                                                                                    reference):
     manifest = _project(tmp_path / "p", sources)
     (tmp_path / "p" / "meshes" / "slab.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n")
     result = eb.build(manifest, BuildOptions(scheduler=client, cache=tmp_path / "cache", keep_going=True))
@@ -231,7 +231,8 @@ def test_a_corrupt_mesh_fails_once_with_its_message_and_keep_going_finishes_the_
 
 
 def test_keys_record_the_workers_device_not_the_clients(tmp_path, sources, client, monkeypatch):
-    manifest = _project(tmp_path / "local", sources, '[[bake]]\nkind = "lut"\noutput = "lut.ktx2"\nsize = 8\nsamples = 2\n')
+    lut = '[[bake]]\nkind = "lut"\noutput = "lut.ktx2"\nsize = 8\nsamples = 2\n'
+    manifest = _project(tmp_path / "local", sources, lut)
     local = eb.build(manifest, BuildOptions(jobs=1))
     # The client believes it has another device; the workers bake on theirs, and the key says theirs.
     real = eb_cluster.runtime.device_identity

@@ -126,7 +126,8 @@ class Cluster:
             try:
                 client.wait_for_workers(1, timeout=WAIT_FOR_WORKERS_S)
             except TimeoutError:
-                raise EnvbakeError(f"--scheduler {self.scheduler}: no worker joined in {WAIT_FOR_WORKERS_S} s") from None
+                raise EnvbakeError(f"--scheduler {self.scheduler}: no worker joined in "
+                                   f"{WAIT_FOR_WORKERS_S} s") from None
             found = client.run(_worker_identity, spec)
             kinds = {repr(sorted(i.items())): i for i in found.values()}
             if len(kinds) > 1:
@@ -191,7 +192,8 @@ class Cluster:
         if job.status == "cached":
             job.status, job.seconds = "baked", result["run_s"]
         else:
-            job.status, job.error = "failed", f"{job.output}: the cache entry {job.key[:12]}… a worker stored cannot be copied"
+            job.status = "failed"
+            job.error = f"{job.output}: the cache entry {job.key[:12]}… a worker stored cannot be copied"
 
     def close(self) -> None:
         if self._local is not None:
