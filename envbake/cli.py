@@ -308,9 +308,13 @@ def prefilter(source, output_dir, ndf, face_size, levels, method, samples, fmt, 
 @click.option("--max-memory", callback=_max_memory, default=None, metavar="SIZE",
               help="Run at once only bakes whose estimated peaks fit SIZE together (8G, 512M; env "
               "ENVBAKE_MAX_MEMORY; default: the memory available).")
+@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT|local:N",
+              help="Bake on a Dask cluster: an existing scheduler (needs --cache, reached by every worker "
+              "at the same path, as the manifest's folder) or a LocalCluster of N worker processes. "
+              "Needs envbake[cluster].")
 @device_option
 @quiet_option
-def build_command(manifest, jobs, as_json, dry_run, force, keep_going, cache, max_memory, device, quiet):
+def build_command(manifest, jobs, as_json, dry_run, force, keep_going, cache, max_memory, scheduler, device, quiet):
     """Bake what changed in a manifest (envbake.toml): incremental, parallel, cached."""
     from .build import BuildOptions, ManifestError, build, format_text
 
@@ -318,7 +322,7 @@ def build_command(manifest, jobs, as_json, dry_run, force, keep_going, cache, ma
     _interrupted_note = BUILD_INTERRUPTED
     _quiet(quiet)
     options = BuildOptions(jobs=jobs, force=force, keep_going=keep_going, dry_run=dry_run, cache=cache,
-                           device=device, max_memory=max_memory)
+                           device=device, max_memory=max_memory, scheduler=scheduler)
     try:
         with _progress(quiet, "build") as progress:
             result = build(manifest, options, progress)
@@ -329,7 +333,7 @@ def build_command(manifest, jobs, as_json, dry_run, force, keep_going, cache, ma
         sys.exit(2)
     except EnvbakeError as exc:
         click.echo(f"envbake: error: {exc}", err=True)
-        sys.exit(1)
+        sys.exit(2 if isinstance(exc, OptionError) else 1)
     except KeyboardInterrupt:
         click.echo(f"envbake: {BUILD_INTERRUPTED}", err=True)
         sys.exit(130)
