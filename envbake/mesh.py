@@ -55,12 +55,12 @@ def from_arrays(vertices, faces, name="mesh") -> Mesh:
         raise InputError(name, "the mesh has no triangles")
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InputError(name, "a face refers to a vertex that does not exist")
-    used = np.flatnonzero(np.bincount(faces.reshape(-1), minlength=len(vertices)))
-    if not np.isfinite(vertices[used]).all():
-        bad = int((~np.isfinite(vertices[used]).all(axis=1)).sum())
+    used = vertices[np.bincount(faces.reshape(-1), minlength=len(vertices)) > 0]
+    if not np.isfinite(used).all():
+        bad = int((~np.isfinite(used).all(axis=1)).sum())
         raise InputError(name, f"{bad} vertices are NaN or infinite")
     welded = _weld(vertices, faces)
-    keep = _non_degenerate(vertices, faces, welded)
+    keep = _non_degenerate(vertices, faces, welded, float(np.abs(used).max()))
     skipped = int(len(faces) - keep.sum())
     faces, welded = faces[keep], welded[keep]
     if len(faces) == 0:
@@ -106,79 +106,148 @@ def _read(path: Path):
 
 
 _OBJ_IGNORED = {"vt", "vn", "vp", "o", "g", "s", "l", "usemtl", "mtllib"}
+INDEX_DIGITS = 9  # digits of a face index on the fast path, at most
 
 
 def _read_plain_obj(path: Path):
-    """(vertices, faces) of an OBJ file of plain `v x y z` and `f i j k ...` records (positive
-    indices, polygons fanned as trimesh does); None for anything else, which trimesh then reads.
-    Lines are told apart by their first two bytes in numpy: a Python loop over a 100k-line file
-    would cost more than the rest of the read."""
+    """(vertices, faces) of an OBJ file of `v x y z` and `f i j k ...` records (indices 1-based, or
+    negative: relative to the vertices before the face, where no vertex follows it; each optionally
+    with /vt/vn; polygons fanned as trimesh does, in file order; the records of _OBJ_IGNORED and
+    comments skipped); None for anything else, which trimesh then reads.
+
+    Vectorised over the whole file, with no Python loop per line: lines are told apart by their first
+    bytes; the `v` lines' text goes to one numpy number parse, and so do the `f` lines' (where a
+    token holds a `/`, the first number of every token is read one digit column at a time)."""
     try:
-        data = path.read_bytes() + b"\n"
+        data = path.read_bytes()
     except OSError:
         return None
+    if not data.endswith(b"\n"):
+        data += b"\n"
     if b"\\\n" in data or b"\\\r\n" in data:  # line continuations
         return None
     b = np.frombuffer(data, np.uint8)
+    hashes = np.flatnonzero(b == ord("#"))
+    if len(hashes) and ((hashes > 0) & (b[np.maximum(hashes - 1, 0)] != 10)).any():
+        data = re.sub(rb"#[^\n]*", b"", data)  # comments after a record: drop every comment's text
+        b = np.frombuffer(data, np.uint8)
     ends = np.flatnonzero(b == 10)
-    starts = np.concatenate([[0], ends[:-1] + 1])
+    starts = np.empty_like(ends)
+    starts[0], starts[1:] = 0, ends[:-1] + 1
     first, second = b[starts], b[np.minimum(starts + 1, len(b) - 1)]
-    blank = (second == 32) | (second == 9)
+    third = b[np.minimum(starts + 2, len(b) - 1)]
+    blank, blank3 = (second == 32) | (second == 9), (third == 32) | (third == 9)
     is_v, is_f = (first == ord("v")) & blank, (first == ord("f")) & blank
-    for i in np.flatnonzero(~(is_v | is_f | (first == ord("#")) | (first == 10) | (first == 13))):
-        key = data[starts[i]:ends[i]].split(None, 1)  # the few other records: vt, vn, o, g, ...
+    skipped = ((first == ord("#")) | (first == 10) | (first == 13) | ((first == ord("v")) & blank3 & (
+        (second == ord("t")) | (second == ord("n")) | (second == ord("p")))))
+    for i in np.flatnonzero(~(is_v | is_f | skipped)):  # the few other records: o, g, usemtl, ...
+        key = data[starts[i]:ends[i]].split(None, 1)
         if key and not key[0].startswith(b"#") and key[0].decode("latin-1") not in _OBJ_IGNORED:
             return None
     if not is_v.any() or not is_f.any():
         return None
-    line = np.repeat(np.arange(len(starts)), ends - starts + 1)
-    body = np.arange(len(b)) - starts[line] >= 2  # past "v " / "f "; each line keeps its newline
-    try:
-        v_text = b[is_v[line] & body].tobytes().decode("ascii")
-        f_text = b[is_f[line] & body].tobytes().decode("ascii")
-    except UnicodeDecodeError:
-        return None
-    coordinates = _tokens_per_line(v_text, int(is_v.sum()))
+
+    v_lines = np.flatnonzero(is_v)
+    v_text, v_offsets = _record_text(data, starts, ends, v_lines)
+    coordinates = _tokens_per_line(_token_starts(v_text), v_offsets)
     if (coordinates < 3).any():
-        line_number = np.flatnonzero(is_v)[np.argmax(coordinates < 3)] + 1
-        raise InputError(path, f"line {line_number}: a vertex needs x, y and z")
+        raise InputError(path, f"line {v_lines[np.argmax(coordinates < 3)] + 1}: a vertex needs x, y and z")
     if (coordinates != 3).any():  # w or colour columns: trimesh
         return None
     vertices = _parse_numbers(v_text, np.float64)
-    if vertices is None or len(vertices) != 3 * int(is_v.sum()):
+    if vertices is None or len(vertices) != 3 * len(v_lines):
         return None
-    if "#" in f_text:  # trailing comments
-        f_text = re.sub(r"#[^\n]*", "", f_text)
-    f_text = re.sub(r"/\S*", "", f_text)
-    counts = _tokens_per_line(f_text, int(is_f.sum()))
+    del v_text
+
+    f_lines = np.flatnonzero(is_f)
+    f_text, f_offsets = _record_text(data, starts, ends, f_lines)
+    del data, b, starts, ends, first, second, third
+    at = _token_starts(f_text)
+    counts = _tokens_per_line(at, f_offsets)
     if (counts < 3).any():
         return None
-    index = _parse_numbers(f_text, np.int64)
-    if index is None or len(index) != counts.sum() or index.min() < 0:  # relative indices: trimesh
+    if (f_text == ord("/")).any():  # v/vt/vn: the first number of each token
+        index = _parse_indices(f_text, at)
+    else:  # numbers only: numpy's parser is 4x faster than reading digit columns
+        index = _parse_numbers(f_text, np.int64)
+        if index is not None and (len(index) != len(at) or (f_text == ord(".")).any() or (f_text == ord("e")).any()):
+            index = None
+    if index is None:
         return None
-    if index.min() == 0:
-        line_number = np.flatnonzero(is_f)[np.searchsorted(np.cumsum(counts), np.argmin(index), side="right")] + 1
-        raise InputError(path, f"line {line_number}: face index 0 (OBJ indices start at 1)")
-    index -= 1
+    if (index == 0).any():
+        line = f_lines[np.searchsorted(np.cumsum(counts), np.argmax(index == 0), side="right")] + 1
+        raise InputError(path, f"line {line}: face index 0 (OBJ indices start at 1)")
+    negative = index < 0
+    if negative.any():  # relative: -1 is the last vertex before the face's line
+        line = f_lines[np.searchsorted(np.cumsum(counts), np.argmax(negative), side="right")]
+        if v_lines[-1] > line:  # vertices after it: trimesh counts from the end of the file; so do we, there
+            return None
+        index = np.where(negative, index + len(v_lines), index - 1)
+    else:
+        index -= 1
+    return vertices.reshape(-1, 3), _fan(index, counts)
+
+
+def _record_text(data: bytes, starts, ends, lines):
+    """The listed lines (each with its newline) as one uint8 array with their keyword's letter
+    blanked, and where each line starts in it. Consecutive lines are copied as one run."""
+    run = np.flatnonzero(np.diff(lines) != 1) + 1
+    run_first, run_last = lines[np.concatenate([[0], run])], lines[np.concatenate([run - 1, [len(lines) - 1]])]
+    text = bytearray(b"".join(data[s:e + 1] for s, e in zip(starts[run_first], ends[run_last])))
+    length = ends[lines] - starts[lines] + 1
+    offsets = np.concatenate([[0], np.cumsum(length)[:-1]])
+    array = np.frombuffer(text, np.uint8)
+    array[offsets] = 32
+    return array, offsets
+
+
+def _token_starts(text) -> np.ndarray:
+    """Positions in `text` where a whitespace-separated token starts (bytes up to space count as
+    whitespace, as numpy's number parser reads them)."""
+    word = text > 32
+    start = word[1:] > word[:-1]
+    return np.concatenate([[0] if word[0] else [], np.flatnonzero(start) + 1]).astype(np.int64)
+
+
+def _tokens_per_line(at, offsets) -> np.ndarray:
+    """How many of the token starts `at` fall in each line (lines start at `offsets`)."""
+    return np.diff(np.append(np.searchsorted(at, offsets), len(at)))
+
+
+def _parse_indices(text, at) -> np.ndarray | None:
+    """The integer at each token start `at` of `text` (optionally signed, up to a `/` or whitespace),
+    read for every token at once one digit column after another; None if one is not an integer."""
+    negative = text[at] == ord("-")
+    at = at + negative
+    last = len(text) - 1
+    value = np.zeros(len(at), np.int64)
+    alive = np.ones(len(at), bool)
+    for column in range(INDEX_DIGITS + 1):
+        byte = text[np.minimum(at + column, last)]
+        digit = byte - np.uint8(48)  # wraps below '0': any non-digit is > 9
+        ended = alive & (digit > 9)
+        if (ended & ((byte > 32) & (byte != ord("/")) | (column == 0))).any():
+            return None  # not an integer, or nothing at all after a sign
+        alive &= ~ended
+        if not alive.any():
+            return np.where(negative, -value, value)
+        value = np.where(alive, value * 10 + digit, value)
+    return None  # more than INDEX_DIGITS digits
+
+
+def _fan(index, counts) -> np.ndarray:
+    """Triangles of polygons whose corners are `index` (counts[i] per polygon, in order), fanned as
+    trimesh does (quads 0 1 2, 2 3 0; others 0 k k+1), in file order."""
     if (counts == 3).all():
-        return vertices.reshape(-1, 3), index.reshape(-1, 3)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    faces = [index[starts[counts == 3, None] + np.arange(3)]]
-    for start, n in zip(starts[counts > 3], counts[counts > 3]):
-        ring = index[start:start + n]
-        if n == 4:
-            faces.append(ring[[[0, 1, 2], [2, 3, 0]]])
-        else:
-            faces.append(np.stack([np.full(n - 2, ring[0]), ring[1:-1], ring[2:]], axis=1))
-    return vertices.reshape(-1, 3), np.concatenate(faces)
-
-
-def _tokens_per_line(text: str, lines: int) -> np.ndarray:
-    """How many whitespace-separated tokens each of the `lines` newline-ended lines of `text` holds."""
-    b = np.frombuffer(text.encode("ascii"), np.uint8)
-    space = (b == 32) | (b == 9) | (b == 13) | (b == 10)
-    token = ~space & np.concatenate([[True], space[:-1]])
-    return np.bincount((np.cumsum(b == 10) - (b == 10))[token], minlength=lines)
+        return index.reshape(-1, 3)
+    per = counts - 2
+    polygon = np.repeat(np.arange(len(counts)), per)
+    k = np.arange(len(polygon)) - np.repeat(np.cumsum(per) - per, per)
+    start = np.repeat(np.cumsum(counts) - counts, per)
+    corners = np.stack([np.zeros_like(k), k + 1, k + 2], axis=1)
+    quad = counts[polygon] == 4
+    corners[quad & (k == 1)] = (2, 3, 0)
+    return index[start[:, None] + corners]
 
 
 def _parse_numbers(text, dtype):
@@ -197,35 +266,39 @@ def _weld(vertices, faces):
     order = np.lexsort(vertices.T[::-1])
     ordered = vertices[order]
     new = np.ones(len(vertices), bool)
-    new[1:] = (ordered[1:] != ordered[:-1]).any(axis=1)
+    new[1:] = ((ordered[1:, 0] != ordered[:-1, 0]) | (ordered[1:, 1] != ordered[:-1, 1])
+               | (ordered[1:, 2] != ordered[:-1, 2]))
     inverse = np.empty(len(vertices), np.int64)
     inverse[order] = np.cumsum(new) - 1
     return inverse[faces]
 
 
-def _non_degenerate(vertices, faces, welded):
+def _non_degenerate(vertices, faces, welded, reach):
     """Faces with three distinct corners and a non-zero area. The mesh is scaled by a power of two
-    (exact) to coordinates of at most 1 first, so the cross products neither overflow at 1e200
-    nor underflow at 1e-200."""
+    (exact) to coordinates of at most 1 first (`reach`: the largest |coordinate| of a used vertex),
+    so the cross products neither overflow at 1e200 nor underflow at 1e-200."""
     distinct = (welded[:, 0] != welded[:, 1]) & (welded[:, 1] != welded[:, 2]) & (welded[:, 0] != welded[:, 2])
-    vertices = np.ldexp(vertices, -np.frexp(np.abs(vertices[faces.reshape(-1)]).max())[1])
-    a, b, c = (vertices[faces[:, k]] for k in range(3))
-    normal = np.cross(b - a, c - a)
-    return distinct & ((normal[:, 0] != 0.0) | (normal[:, 1] != 0.0) | (normal[:, 2] != 0.0))
+    exponent = -np.frexp(reach)[1]
+    x, y, z = (np.ldexp(vertices[:, k], exponent) for k in range(3))
+    ax, ay, az = x[faces[:, 0]], y[faces[:, 0]], z[faces[:, 0]]
+    ux, uy, uz = x[faces[:, 1]] - ax, y[faces[:, 1]] - ay, z[faces[:, 1]] - az
+    vx, vy, vz = x[faces[:, 2]] - ax, y[faces[:, 2]] - ay, z[faces[:, 2]] - az
+    return distinct & ((uy * vz != uz * vy) | (uz * vx != ux * vz) | (ux * vy != uy * vx))
 
 
 def _topology(welded):
-    """Open edges, watertightness and orientation consistency of the welded triangles."""
+    """Open edges, watertightness and orientation consistency of the welded triangles, from one sort
+    of the edges: each edge as (smaller corner, larger corner, traversed forward)."""
     directed = np.concatenate([welded[:, [0, 1]], welded[:, [1, 2]], welded[:, [2, 0]]])
-    undirected = np.sort(directed, axis=1)
-    key = undirected[:, 0] * (int(welded.max()) + 1) + undirected[:, 1]  # one int64 per edge: fast unique
-    _, edge_id, uses = np.unique(key, return_inverse=True, return_counts=True)
-    edge_id = edge_id.reshape(-1)
+    forward = directed[:, 0] < directed[:, 1]
+    low, high = np.where(forward, directed[:, 0], directed[:, 1]), np.where(forward, directed[:, 1], directed[:, 0])
+    key = np.sort((low * (int(welded.max()) + 1) + high) * 2 + forward)  # one int64 per edge use: fast sort
+    edge = key >> 1
+    first = np.flatnonzero(np.concatenate([[True], edge[1:] != edge[:-1]]))
+    uses = np.diff(np.append(first, len(key)))
+    forward_count = np.add.reduceat(key & 1, first)
     open_edges = int((uses == 1).sum())
     manifold = bool((uses == 2).all())
     # Consistent winding: each edge shared by two faces is traversed once each way.
-    forward = (directed[:, 0] < directed[:, 1]).astype(np.int64)
-    forward_count = np.bincount(edge_id, weights=forward, minlength=len(uses))
-    shared = uses == 2
-    consistent = bool((forward_count[shared] == 1).all())
+    consistent = bool((forward_count[uses == 2] == 1).all())
     return {"watertight": manifold, "winding_consistent": consistent, "open_edges": open_edges}

@@ -6,7 +6,7 @@
 
 Samples sit at voxel centres: voxel (i, j, k) is at grid.origin + (i + 0.5, j + 0.5, k + 0.5) * H,
 x fastest in memory. Values are in mesh units, negative inside. Each distance is the exact distance
-to the nearest triangle, found by a BVH search (built once here in numpy, searched in kernels/sdf.cl
+to the nearest triangle, found by a BVH search (built on the device by envbake/bvh.py, searched in kernels/sdf.cl
 as an 8-wide tree whose child bounds and 8-triangle leaves are float8 packets, SIMD on a CPU) that
 starts from the bound d(brick centre) + |voxel - brick centre|, so the cost follows the surface,
 not triangles × voxels. The sign is the generalised winding number (Jacobson 2013; inside where
@@ -27,6 +27,7 @@ from typing import Callable
 import numpy as np
 
 from . import __version__, runtime
+from .bvh import Bvh, build_bvh  # noqa: F401  (Bvh: part of this module's API)
 from .containers import container_for, sidecar_path
 from .errors import InputError, OptionError
 from .fileio import refuse_inputs, write_bytes, write_json
@@ -39,11 +40,6 @@ log = logging.getLogger("envbake")
 Progress = Callable[[int, int], None]  # (done, total) in work units
 
 BRICK = 4            # must match kernels/sdf.cl
-LEAF_SIZE = 4        # triangles per binary BVH leaf, at most (leaves hold LEAF_SIZE/2 .. LEAF_SIZE)
-WIDTH = 8            # children per wide node and triangles per leaf packet: one float8 (kernels/sdf.cl)
-NODE_FIELDS = 16     # float8 per wide node, must match kernels/sdf.cl
-PACKET_FIELDS = 32   # float8 per leaf packet (30 used), must match kernels/sdf.cl
-CYLINDER_TRIANGLES = 512  # wide children of at most this many triangles also get a cylinder bound
 R8_BAND_VOXELS = 4.0
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 COORDINATE_LIMIT = 2.0 ** 125  # |x| at most: the padded grid's distances then fit float32
@@ -84,7 +80,7 @@ def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progres
     container = container_for(output, options.container, SDF_CONTAINERS)
     if not isinstance(mesh_path, Mesh):
         refuse_inputs([output, sidecar_path(output)], [mesh_path])
-    runtime.open_early(options.device, ("sdf.cl", "formats.cl"))
+    runtime.open_early(options.device, ("bvh.cl", "sdf.cl", "formats.cl"))
     mesh = mesh_path if isinstance(mesh_path, Mesh) else load_mesh(mesh_path)
     grid = grid_for(mesh, options)  # a grid too large is refused before the mesh is reported
     report = mesh.report
@@ -150,8 +146,8 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
     # units would give, wherever those fit float32.
     unit = _power_of_two_below(grid.voxel_size)
     centre = 0.5 * (np.asarray(grid.bounds_min) + np.asarray(grid.bounds_max))
-    bvh = build_bvh((mesh.vertices - centre) / unit, mesh.faces, winding=options.sign == "winding")
     rt = runtime.get(options.device)
+    bvh = build_bvh((mesh.vertices - centre) / unit, mesh.faces, winding=options.sign == "winding", rt=rt)
     origin = np.zeros(4, np.float32)
     origin[:3] = (np.asarray(grid.origin) - centre) / unit
     h = np.float32(grid.voxel_size / unit)
@@ -343,186 +339,6 @@ def make_grid(points, options: SdfOptions) -> Grid:
     origin = 0.5 * (lo + hi) - 0.5 * dims * h
     return Grid(tuple(int(d) for d in dims), tuple(float(o) for o in origin), h,
                 tuple(float(v) for v in lo), tuple(float(v) for v in hi))
-
-
-@dataclass
-class Bvh:
-    triangles: np.ndarray   # float32 (F * 3, 4): corners in sorted order
-    bounds: np.ndarray      # float32 (nodes * 2, 4): binary node box min, box max (parity)
-    leaf_start: np.ndarray  # uint32 (leaves + 1,): binary leaves' first triangles (parity)
-    leaf_base: int          # index of the first binary leaf node
-    wide: np.ndarray        # float32 (wide nodes * NODE_FIELDS * WIDTH,): 8-wide nodes, see kernels/sdf.cl
-    packets: np.ndarray     # float32 (packets * PACKET_FIELDS * WIDTH,): up to 8 triangles each, SoA
-    expansion: np.ndarray | None  # float32 (wide nodes * 16 * WIDTH,): winding-number data, see kernels/sdf.cl
-
-
-def build_bvh(vertices, faces, winding: bool = True) -> Bvh:
-    """Complete binary BVH (each node's triangles split at the median along its longest axis),
-    read as an 8-wide tree for the distance and winding-number searches.
-
-    Every binary node covers a contiguous run of the sorted triangles (node j of level l holds
-    j*F >> l .. (j+1)*F >> l), so a level's split is one argsort and its data one numpy reduceat
-    over the triangles (no Python loop per node). The wide tree takes every third level above the
-    lowest one whose nodes hold at most 64 triangles; those bottom nodes are split on into at most
-    8 packets of at most 8 (nearly full: lanes are the cost). A wide node stores its children's
-    bounds side by side, so one float8 test covers all eight. Children of up to CYLINDER_TRIANGLES
-    triangles are also bounded by a flat cylinder around their mean plane (centre, axis =
-    area-weighted normal, radius, half height): far from a finely tessellated surface a box, fat
-    across the surface, cannot tell the leaf under the query point from its neighbours; a cylinder can.
-    """
-    corners = np.asarray(vertices, np.float64)[faces]  # (F, 3, 3)
-    f = len(faces)
-    bottom = max(0, math.ceil(math.log2(f / (WIDTH * WIDTH)))) if f > WIDTH * WIDTH else 0
-    node_start = (np.arange(1 << bottom, dtype=np.int64) * f) >> bottom
-    node_count = np.diff(np.append(node_start, f))
-    per_node = -(-node_count // WIDTH)  # packets in each bottom node
-    first = np.concatenate([[0], np.cumsum(per_node)[:-1]])
-    owner = np.repeat(np.arange(len(node_start)), per_node)
-    rank = np.arange(len(owner)) - first[owner]
-    packet_start = node_start[owner] + (rank * node_count[owner]) // per_node[owner]
-    # Split top-down through the binary levels, then a bottom node into halves, quarters, packets.
-    levels = [(np.arange(1 << level, dtype=np.int64) * f) >> level for level in range(bottom + 1)]
-    levels += [packet_start[rank % 4 == 0], packet_start[rank % 2 == 0]]
-    corners = corners[_split_order((corners[:, 0] + corners[:, 1] + corners[:, 2]) / 3.0, levels)]
-    tri = _triangle_data(corners, winding)
-    depth = max(0, math.ceil(math.log2(f / LEAF_SIZE))) if f > LEAF_SIZE else 0
-
-    leaves = 1 << depth  # binary boxes, for parity: leaves from their triangles, parents from children
-    bounds = np.zeros((2 * leaves - 1, 2, 4), np.float32)
-    leaf_start = (np.arange(leaves + 1, dtype=np.int64) * f) >> depth
-    lo, hi = np.minimum.reduceat(tri["lo"], leaf_start[:-1]), np.maximum.reduceat(tri["hi"], leaf_start[:-1])
-    for level in range(depth, -1, -1):
-        if level < depth:
-            lo, hi = np.minimum(lo[0::2], lo[1::2]), np.maximum(hi[0::2], hi[1::2])
-        bounds[(1 << level) - 1:(2 << level) - 1, 0, :3] = lo
-        bounds[(1 << level) - 1:(2 << level) - 1, 1, :3] = hi
-
-    parents = [0] + list(range(bottom, 0, -3))[::-1]  # binary levels holding wide nodes
-    offsets = np.cumsum([0] + [1 << p for p in parents])
-    wide = np.zeros((offsets[-1], NODE_FIELDS, WIDTH), np.float32)
-    wide[:, 0:3], wide[:, 3:6], wide[:, 12] = np.inf, -np.inf, -1.0  # empty lanes: never entered
-    refs = np.zeros((offsets[-1], WIDTH), np.int32)  # 0: empty (the root is nobody's child)
-    expansion = np.zeros((offsets[-1], 16, WIDTH), np.float32) if winding else None
-    for i, p in enumerate(parents):
-        if i + 1 < len(parents):
-            c = parents[i + 1]
-            child = (np.arange(1 << p)[:, None] << (c - p)) + np.arange(1 << (c - p))[None, :]
-            starts, ref = (np.arange(1 << c, dtype=np.int64) * f) >> c, offsets[i + 1] + child
-        else:  # bottom nodes: their packets
-            lane = np.arange(WIDTH)[None, :]
-            child = np.where(lane < per_node[:, None], first[:, None] + lane, -1)
-            starts, ref = packet_start, ~child
-        node, lane = np.nonzero(child >= 0)
-        record, expand = _segments(tri, starts, cylinder=f // len(starts) <= CYLINDER_TRIANGLES)
-        picked = child[node, lane]
-        wide[offsets[i] + node, :, lane] = record[picked]
-        refs[offsets[i] + node, lane] = ref[node, lane]
-        if winding:
-            expansion[offsets[i] + node, :, lane] = expand[picked]
-    wide[:, 14] = refs.view(np.float32)
-
-    triangles = np.zeros((f, 3, 4), np.float32)
-    triangles[:, :, :3] = corners
-    return Bvh(triangles.reshape(-1, 4), bounds.reshape(-1, 4), leaf_start.astype(np.uint32), leaves - 1,
-               wide.reshape(-1), _packets(corners, packet_start),
-               None if expansion is None else expansion.reshape(-1))
-
-
-def _triangle_data(corners, winding):
-    """Per-triangle terms that the segments' reductions sum or bound."""
-    centroids = (corners[:, 0] + corners[:, 1] + corners[:, 2]) / 3.0
-    area_vec = 0.5 * np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    area = np.linalg.norm(area_vec, axis=1)
-    tri = {"corners": corners, "area": area, "area_vec": area_vec, "weighted": area[:, None] * centroids,
-           "lo": np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2]),
-           "hi": np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2]),
-           "slack": 1e-6 * float(np.abs(corners).max() + 1.0)}  # float32 rounding: keep bounds conservative
-    if winding:
-        tri["moment"] = (area_vec[:, :, None] * centroids[:, None, :]).reshape(-1, 9)
-    return tri
-
-
-def _segments(tri, starts, cylinder):
-    """Bounds and expansion of each run of sorted triangles starts[i] .. starts[i+1]-1.
-
-    Returns the NODE_FIELDS lane record (box min, box max, cylinder centre, axis, radius (-1: none),
-    half height) and, with winding data, the 16-float expansion record: centre (area-weighted
-    centroid), radius, area vector, trace of M and M's first 8 entries, M = S - A centre^T with the
-    first moment S = sum a_t c_t^T (Barill et al. 2018).
-    """
-    corners = tri["corners"]
-    counts = np.diff(np.append(starts, len(corners)))
-    record = np.zeros((len(starts), NODE_FIELDS), np.float64)
-    record[:, 0:3] = np.minimum.reduceat(tri["lo"], starts, axis=0)
-    record[:, 3:6] = np.maximum.reduceat(tri["hi"], starts, axis=0)
-    record[:, 12] = -1.0
-    area = np.add.reduceat(tri["area"], starts)
-    a_sum = np.add.reduceat(tri["area_vec"], starts, axis=0)
-    centre = np.add.reduceat(tri["weighted"], starts, axis=0) / np.maximum(area, 1e-300)[:, None]
-    offset = corners - np.repeat(centre, counts, axis=0)[:, None, :]
-    if cylinder:
-        length = np.linalg.norm(a_sum, axis=1)
-        axis = np.where(length[:, None] > 0, a_sum / np.maximum(length, 1e-300)[:, None], [0.0, 0.0, 1.0])
-        height = np.einsum("fkc,fc->fk", offset, np.repeat(axis, counts, axis=0))
-        lateral = np.sqrt(np.maximum(np.einsum("fkc,fkc->fk", offset, offset) - height * height, 0.0))
-        record[:, 6:9], record[:, 9:12] = centre, axis
-        record[:, 12] = np.maximum.reduceat(_max3(lateral), starts) + tri["slack"]
-        record[:, 13] = np.maximum.reduceat(_max3(np.abs(height)), starts) + tri["slack"]
-    if "moment" not in tri:
-        return record, None
-    expand = np.zeros((len(starts), 16), np.float64)
-    m = np.add.reduceat(tri["moment"], starts, axis=0) - (a_sum[:, :, None] * centre[:, None, :]).reshape(-1, 9)
-    expand[:, 0:3] = centre
-    expand[:, 3] = np.sqrt(np.maximum.reduceat(_max3(np.einsum("fkc,fkc->fk", offset, offset)), starts))
-    expand[:, 4:7], expand[:, 7], expand[:, 8:16] = a_sum, m[:, 0] + m[:, 4] + m[:, 8], m[:, 0:8]
-    return record, expand
-
-
-def _packets(corners, packet_start):
-    """Each packet's triangles as PACKET_FIELDS float8 (lane k = triangle k; short packets repeat
-    their first triangle): a, ab, ac, bc, 1/|ab|^2, 1/|ac|^2, 1/|bc|^2, unit normal n, the in-plane
-    edge normals n x ab, n x bc, n x ca, the offsets ab.(n x bc), ac.(n x ca) of the inside test,
-    and 1 for a real triangle, 0 for a repeat. Derived in float64, so a sliver's normal is as good
-    as its corners."""
-    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
-    ab, ac, bc = b - a, c - a, c - b
-    n = np.cross(ab, ac)
-    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
-    m_ab, m_bc, m_ca = np.cross(n, ab), np.cross(n, bc), np.cross(n, -ac)
-    inv = [1.0 / np.maximum(np.einsum("fc,fc->f", e, e), 1e-300)[:, None] for e in (ab, ac, bc)]
-    fields = np.concatenate([a, ab, ac, bc, *inv, n, m_ab, m_bc, m_ca,
-                             np.einsum("fc,fc->f", ab, m_bc)[:, None], np.einsum("fc,fc->f", ac, m_ca)[:, None]],
-                            axis=1)  # (F, 29)
-    count = np.diff(np.append(packet_start, len(corners)))
-    lane = packet_start[:, None] + np.minimum(np.arange(WIDTH)[None, :], count[:, None] - 1)  # (packets, 8)
-    out = np.zeros((len(packet_start), PACKET_FIELDS, WIDTH), np.float32)
-    out[:, :fields.shape[1]] = fields[lane].transpose(0, 2, 1)
-    out[:, fields.shape[1]] = np.arange(WIDTH)[None, :] < count[:, None]  # 1: a real triangle (winding sum)
-    return out.reshape(-1)
-
-
-# -- helpers -------------------------------------------------------------------------------------
-
-def _max3(a):
-    """Row maximum of an (F, 3) array (numpy's reduction over a length-3 axis is slow)."""
-    return np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
-
-
-def _split_order(centroids, levels):
-    """Triangle order of a top-down split: every run starts[i] .. starts[i+1]-1 of each level (each
-    level refines the one before) sorted along its longest centroid extent, so the next level's
-    runs are compact pieces of it (halves at the median, or other fractions)."""
-    f = len(centroids)
-    order = np.arange(f)
-    for starts in levels:
-        node = np.repeat(np.arange(len(starts)), np.diff(np.append(starts, f)))
-        c = centroids[order]
-        lo, hi = np.minimum.reduceat(c, starts, axis=0), np.maximum.reduceat(c, starts, axis=0)
-        axis = np.argmax(hi - lo, axis=1)[node]
-        key = (c[np.arange(f), axis] - lo[node, axis]) / np.maximum((hi - lo)[node, axis], 1e-300)
-        # node index + position in [0, 1) along its axis: one stable sort orders every node at once
-        order = order[np.argsort(node + np.minimum(key, 0.999999), kind="stable")]
-    return order
 
 
 def _encode(volume, fmt: str, h: float, name="mesh"):

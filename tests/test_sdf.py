@@ -266,7 +266,7 @@ def test_plain_obj_reader_matches_trimesh(name, tmp_path):
     ("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1/1/1  2/2/2\t3/3/3\nf 2//2 4//4 3//3\n", True),
     ("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\ng side\nf 1/1 2/1 3/1 4/1\n", True),
     ("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv -1 0.5 0\nf 1 2 3 4 5\n", True),
-    ("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf -4 -3 -2 -1\n", False),   # relative indices
+    ("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf -4 -3 -2 -1\n", True),   # relative indices
     ("v 0 0 0 1\nv 1 0 0 1\nv 1 1 0 1\nv 0 1 0 1\nf 1 2 3 4\n", False),  # w column
 ])
 def test_obj_fast_path_or_trimesh_same_triangles(tmp_path, text, plain):

@@ -1,0 +1,271 @@
+"""bvh: the bounding volume hierarchy that kernels/sdf.cl searches, built as a linear BVH on the device.
+
+    from envbake.bvh import build_bvh
+    bvh = build_bvh(vertices, faces)   # vertices in the kernels' local frame, float64 (V, 3)
+
+The build (kernels/bvh.cl does the per-triangle and per-node work, numpy the rest):
+
+1. Morton code of each triangle's centroid on a 2^21 lattice (bvh_morton), its index in the low
+   bits so that every key is distinct; one numpy argsort orders them (faster on PoCL than a radix
+   sort kernel would be: 0.1 s for a million keys).
+2. The binary radix tree over the sorted keys (Karras 2012), every internal node built
+   independently (bvh_radix_tree): each node covers a contiguous run of the sorted triangles.
+3. Collapse to the 8-wide tree the queries read: from the root down, each wide node opens the
+   child with the most triangles until it holds eight (vectorised over all nodes of a level).
+   A child of at most 64 triangles is not opened: it becomes a bottom node whose lanes are its
+   triangles split into at most 8 nearly full packets of at most 8 (lanes are the cost); one
+   of at most 8 is a packet itself.
+4. Every lane's bounds and winding-number data from its own run of triangles (bvh_lanes): box,
+   a flat cylinder around its mean plane for lanes of at most CYLINDER_TRIANGLES triangles
+   (far from a finely tessellated surface a box, fat across the surface, cannot tell the leaf
+   under the query point from its neighbours; a cylinder can), and Barill et al.'s (2018)
+   first-order expansion. A lane sums its triangles in a fixed order, with no atomics: the same
+   bits every run, whatever the device's scheduling.
+5. The leaf packets' triangle data in numpy float64 (a sliver's normal is as good as its corners).
+
+The parity sign reads a complete binary tree over the same sorted triangles (triangles, bounds,
+leaf_start, leaf_base), made only when asked for.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from . import runtime
+
+LEAF_SIZE = 4        # triangles per binary leaf of the parity tree, at most
+WIDTH = 8            # children per wide node and triangles per leaf packet: one float8 (kernels/sdf.cl)
+BOTTOM = WIDTH * WIDTH  # a child of at most this many triangles is not opened further
+NODE_FIELDS = 16     # float8 per wide node, must match kernels/sdf.cl
+PACKET_FIELDS = 32   # float8 per leaf packet (30 used), must match kernels/sdf.cl
+EXPANSION_FIELDS = 16  # float8 per wide node of winding-number data, must match kernels/sdf.cl
+CYLINDER_TRIANGLES = 512  # wide children of at most this many triangles also get a cylinder bound
+PACKET_CHUNK = 1 << 16  # packets derived at a time: bounds the float64 temporaries
+
+
+@dataclass
+class Bvh:
+    wide: np.ndarray        # float32 (wide nodes * NODE_FIELDS * WIDTH,): 8-wide nodes, see kernels/sdf.cl
+    packets: np.ndarray     # float32 (packets * PACKET_FIELDS * WIDTH,): up to 8 triangles each, SoA
+    expansion: np.ndarray | None  # float32 (wide nodes * 16 * WIDTH,): winding-number data, see kernels/sdf.cl
+    corners: np.ndarray     # float32 (F, 3, 3): the triangles in sorted order
+    order: np.ndarray       # int64 (F,): the input face of each sorted triangle
+
+    @cached_property
+    def triangles(self) -> np.ndarray:
+        """float32 (F * 3, 4): corners in sorted order (parity)."""
+        out = np.zeros((len(self.corners), 3, 4), np.float32)
+        out[:, :, :3] = self.corners
+        return out.reshape(-1, 4)
+
+    @cached_property
+    def _parity_tree(self):
+        """Complete binary tree in heap order over the sorted triangles, all leaves at one depth,
+        leaf L holding triangles leaf_start[L] .. leaf_start[L+1]-1: leaves' boxes from their
+        triangles, each parent's from its two children."""
+        f = len(self.corners)
+        depth = max(0, math.ceil(math.log2(f / LEAF_SIZE))) if f > LEAF_SIZE else 0
+        leaves = 1 << depth
+        bounds = np.zeros((2 * leaves - 1, 2, 4), np.float32)
+        leaf_start = (np.arange(leaves + 1, dtype=np.int64) * f) >> depth
+        lo = np.minimum.reduceat(self.corners.min(axis=1), leaf_start[:-1])
+        hi = np.maximum.reduceat(self.corners.max(axis=1), leaf_start[:-1])
+        for level in range(depth, -1, -1):
+            if level < depth:
+                lo, hi = np.minimum(lo[0::2], lo[1::2]), np.maximum(hi[0::2], hi[1::2])
+            bounds[(1 << level) - 1:(2 << level) - 1, 0, :3] = lo
+            bounds[(1 << level) - 1:(2 << level) - 1, 1, :3] = hi
+        return bounds.reshape(-1, 4), leaf_start.astype(np.uint32), leaves - 1
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """float32 (nodes * 2, 4): binary node box min, box max (parity)."""
+        return self._parity_tree[0]
+
+    @property
+    def leaf_start(self) -> np.ndarray:
+        """uint32 (leaves + 1,): binary leaves' first triangles (parity)."""
+        return self._parity_tree[1]
+
+    @property
+    def leaf_base(self) -> int:
+        """Index of the first binary leaf node (parity)."""
+        return self._parity_tree[2]
+
+
+def build_bvh(vertices, faces, winding: bool = True, rt=None) -> Bvh:
+    """The BVH of triangles `faces` (F, 3) over `vertices` (V, 3); with `winding`, also the
+    winding-number expansion. `rt`: the runtime whose device builds it (runtime.get() if None)."""
+    rt = rt or runtime.get()
+    vertices = np.asarray(vertices, np.float64)
+    faces = np.ascontiguousarray(faces, np.int32).reshape(-1, 3)
+    f = len(faces)
+    points = np.zeros((len(vertices), 4), np.float32)
+    points[:, :3] = vertices
+    device_points = rt.to_device(points)
+
+    order, keys = _morton_order(rt, device_points, faces, points)
+    sorted_faces = faces[order]
+    device_faces = rt.to_device(sorted_faces)
+    first, count, left, right = _radix_tree(rt, keys)
+    wide_lanes, packet_start = _collapse(first, count, left, right)
+
+    n_wide = wide_lanes["nodes"]
+    wide = np.zeros((n_wide, NODE_FIELDS, WIDTH), np.float32)
+    wide[:, 0:3], wide[:, 3:6], wide[:, 12] = np.inf, -np.inf, -1.0  # empty lanes: never entered
+    expansion = np.zeros((n_wide, EXPANSION_FIELDS, WIDTH), np.float32)
+    device_wide, device_expansion = rt.to_device(wide), rt.to_device(expansion)
+    lanes = len(wide_lanes["first"])
+    slack = 1e-6 * float(np.abs(points).max() + 1.0)  # float32 rounding: keep cylinders conservative
+    rt.run("bvh_lanes", (lanes,), device_points, device_faces, rt.to_device(wide_lanes["first"]),
+           rt.to_device(wide_lanes["count"]), rt.to_device(wide_lanes["slot"]), rt.to_device(wide_lanes["ref"]),
+           np.int32(CYLINDER_TRIANGLES), np.int32(lanes),
+           np.float32(slack), np.int32(winding), device_wide, device_expansion)
+    rt.to_host(device_wide, out=wide)
+    if winding:
+        rt.to_host(device_expansion, out=expansion)
+    corners = points[sorted_faces, :3]
+    return Bvh(wide.reshape(-1), _packets(vertices, sorted_faces, packet_start),
+               expansion.reshape(-1) if winding else None, corners, order)
+
+
+def _morton_order(rt, device_points, faces, points):
+    """(order, sorted keys): the triangles along the Morton curve of their centroids, each key
+    distinct (its low bits are the triangle's index)."""
+    f = len(faces)
+    used = points[np.bincount(faces.reshape(-1), minlength=len(points)) > 0, :3]
+    lo, hi = used.min(axis=0), used.max(axis=0)
+    extent = float((hi - lo).max())
+    origin = np.zeros(4, np.float32)
+    origin[:3] = lo
+    scale = np.full(4, 1.0 / extent if extent > 0 else 0.0, np.float32)  # one scale: the cells are cubes
+    index_bits = max(1, (f - 1).bit_length())
+    keys = rt.empty(8 * f)
+    rt.run("bvh_morton", (f,), device_points, rt.to_device(faces), np.int32(f), origin, scale,
+           np.int32(index_bits), keys)
+    host_keys = rt.to_host(keys, (f,), np.uint64)
+    order = np.argsort(host_keys)  # distinct keys: every sort gives this order
+    return order, host_keys[order]
+
+
+def _radix_tree(rt, keys):
+    """Binary radix tree over the sorted keys: per binary node (internal nodes 0 .. F-2, then the
+    leaves F-1 .. 2F-2, one per triangle) its first sorted triangle and triangle count, and per
+    internal node its children."""
+    f = len(keys)
+    if f == 1:
+        return np.zeros(1, np.int64), np.ones(1, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    out = [rt.empty(4 * (f - 1)) for _ in range(4)]
+    rt.run("bvh_radix_tree", (f - 1,), rt.to_device(keys), np.int32(f), *out)
+    first, last, left, right = (rt.to_host(b, (f - 1,), np.int32).astype(np.int64) for b in out)
+    leaves = np.arange(f, dtype=np.int64)
+    return (np.concatenate([first, leaves]), np.concatenate([last - first + 1, np.ones(f, np.int64)]),
+            left, right)
+
+
+def _collapse(first, count, left, right):
+    """The 8-wide tree over the binary one: its lanes (first, count, slot = node * 8 + lane, ref)
+    and the leaf packets' first triangles (sorted: the packets partition the sorted triangles).
+
+    Wide nodes: first the inner ones (binary nodes of more than BOTTOM triangles) level by level
+    from the root, then the bottom ones. A lane's ref is an inner or bottom wide node, or ~packet.
+    Lanes are in ascending triangle count, so lane 0 has a cylinder if any lane does (kernels/sdf.cl).
+    """
+    f = int(count[0])  # the root's
+    inner, inner_lanes = [], []
+    frontier = np.zeros(1 if f > BOTTOM else 0, np.int64)
+    while len(frontier):
+        lanes = np.full((len(frontier), WIDTH), -1, np.int64)
+        lanes[:, 0], lanes[:, 1] = left[frontier], right[frontier]
+        for k in range(2, WIDTH):  # open the largest child of every node at once
+            size = np.where(lanes >= 0, count[np.maximum(lanes, 0)], 0)
+            rows = np.flatnonzero((size > BOTTOM).any(axis=1))
+            if len(rows) == 0:
+                break
+            pick = np.argmax(size[rows], axis=1)
+            node = lanes[rows, pick]
+            lanes[rows, pick], lanes[rows, k] = left[node], right[node]
+        size = np.where(lanes >= 0, count[np.maximum(lanes, 0)], np.iinfo(np.int64).max)
+        lanes = np.take_along_axis(lanes, np.argsort(size, axis=1, kind="stable"), axis=1)
+        inner.append(frontier)
+        inner_lanes.append(lanes)
+        children = lanes[lanes >= 0]
+        frontier = children[count[children] > BOTTOM]
+    inner = np.concatenate(inner) if inner else np.zeros(0, np.int64)
+    lanes = np.concatenate(inner_lanes) if inner_lanes else np.zeros((0, WIDTH), np.int64)
+    n_inner = len(inner)
+    wide_of = np.zeros(len(count), np.int64)
+    wide_of[inner] = np.arange(n_inner)
+
+    node_row, lane = np.nonzero(lanes >= 0)
+    child = lanes[node_row, lane]
+    size = count[child]
+    bottom = child[(size > WIDTH) & (size <= BOTTOM)] if n_inner else np.zeros(1, np.int64)  # else the root
+    wide_of[bottom] = n_inner + np.arange(len(bottom))
+    direct = child[size <= WIDTH]  # children that are one packet
+
+    # Packets: every bottom node's run in ceil(n / 8) nearly equal pieces, and the direct ones.
+    per = -(-count[bottom] // WIDTH)
+    owner = np.repeat(np.arange(len(bottom)), per)
+    rank = np.arange(len(owner)) - np.repeat(np.cumsum(per) - per, per)
+    bottom_starts = first[bottom][owner] + (rank * count[bottom][owner]) // per[owner]
+    starts = np.concatenate([bottom_starts, first[direct]])
+    packet_of = np.empty(len(starts), np.int64)
+    packet_of[np.argsort(starts, kind="stable")] = np.arange(len(starts))
+    packet_start = np.sort(starts)
+    packet_count = np.diff(np.append(packet_start, f))
+
+    inner_ref = wide_of[child]
+    inner_ref[size <= WIDTH] = ~packet_of[len(bottom_starts):]
+    bottom_packets = packet_of[:len(bottom_starts)]
+    lanes_out = {
+        "first": np.concatenate([first[child], packet_start[bottom_packets]]),
+        "count": np.concatenate([size, packet_count[bottom_packets]]),
+        "slot": np.concatenate([node_row * WIDTH + lane, (n_inner + owner) * WIDTH + rank]),
+        "ref": np.concatenate([inner_ref, ~bottom_packets]),
+    }
+    out = {k: np.ascontiguousarray(v, np.int32) for k, v in lanes_out.items()}
+    out["nodes"] = n_inner + len(bottom)
+    return out, packet_start
+
+
+def _packets(vertices, sorted_faces, packet_start):
+    """Each packet's triangles as PACKET_FIELDS float8 (lane k = triangle k; short packets repeat
+    their first triangle): a, ab, ac, bc, 1/|ab|^2, 1/|ac|^2, 1/|bc|^2, unit normal n, the in-plane
+    edge normals n x ab, n x bc, n x ca, the offsets ab.(n x bc), ac.(n x ca) of the inside test,
+    and 1 for a real triangle, 0 for a repeat. Derived in float64, so a sliver's normal is as good
+    as its corners; PACKET_CHUNK packets at a time."""
+    f = len(sorted_faces)
+    columns = [np.ascontiguousarray(vertices[:, i]) for i in range(3)]
+    count = np.diff(np.append(packet_start, f))
+    out = np.zeros((len(packet_start), PACKET_FIELDS, WIDTH), np.float32)
+    for p0 in range(0, len(packet_start), PACKET_CHUNK):
+        p1 = min(p0 + PACKET_CHUNK, len(packet_start))
+        k = count[p0:p1, None]
+        lane = (packet_start[p0:p1, None] + np.minimum(np.arange(WIDTH)[None, :], k - 1)).reshape(-1)
+        a, b, c = (np.stack([axis[sorted_faces[lane, i]] for axis in columns]) for i in range(3))  # (3, lanes)
+        ab, ac, bc = b - a, c - a, c - b
+        n = _cross(ab, ac)
+        n /= np.maximum(np.sqrt(_dot(n, n)), 1e-300)
+        m_bc, m_ca = _cross(n, bc), _cross(ac, n)
+        fields = [*a, *ab, *ac, *bc, 1.0 / np.maximum(_dot(ab, ab), 1e-300), 1.0 / np.maximum(_dot(ac, ac), 1e-300),
+                  1.0 / np.maximum(_dot(bc, bc), 1e-300), *n, *_cross(n, ab), *m_bc, *m_ca,
+                  _dot(ab, m_bc), _dot(ac, m_ca)]  # 29 rows, lane order = the packets' layout
+        block = out[p0:p1]
+        for i, field in enumerate(fields):
+            block[:, i] = field.reshape(-1, WIDTH)
+        block[:, len(fields)] = np.arange(WIDTH)[None, :] < k  # 1: a real triangle (winding sum)
+    return out.reshape(-1)
+
+
+def _cross(u, v):
+    """Cross products of (3, n) component arrays."""
+    return np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
+
+
+def _dot(u, v):
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]

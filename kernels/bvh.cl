@@ -1,0 +1,150 @@
+/* bvh.cl — the linear BVH of envbake/bvh.py: Morton codes of the triangles, the binary radix tree
+ * over them (Karras 2012), and the bounds and winding-number data of the 8-wide tree's lanes.
+ * The host sorts the codes (one numpy argsort) and collapses the binary tree to 8 wide.
+ *
+ * Triangles are read through their corner indices: vertices are float4 (xyz used), faces three ints.
+ */
+
+/* 21 bits of v spread to every third bit of a 64-bit word. */
+inline ulong spread3(ulong v)
+{
+    v &= 0x1fffffUL;
+    v = (v | (v << 32)) & 0x1f00000000ffffUL;
+    v = (v | (v << 16)) & 0x1f0000ff0000ffUL;
+    v = (v | (v << 8)) & 0x100f00f00f00f00fUL;
+    v = (v | (v << 4)) & 0x10c30c30c30c30c3UL;
+    v = (v | (v << 2)) & 0x1249249249249249UL;
+    return v;
+}
+
+/* Sort key of each triangle: the Morton code of its centroid on a 2^21 lattice over [lo, lo + 1/scale],
+ * shifted up to leave `index_bits` low bits for the triangle's own index, so that every key is
+ * distinct (the radix tree needs distinct keys; the sort is then the same whatever its stability). */
+__kernel void bvh_morton(__global const float4 *vertices, __global const int *faces, int count,
+                         float4 lo, float4 scale, int index_bits, __global ulong *keys)
+{
+    int t = get_global_id(0);
+    if (t >= count) return;
+    float3 c = (vertices[faces[3 * t]].xyz + vertices[faces[3 * t + 1]].xyz + vertices[faces[3 * t + 2]].xyz)
+               * (1.0f / 3.0f);
+    float3 q = (c - lo.xyz) * scale.xyz * 2097151.0f;
+    q = q < 0.0f ? (float3)(0.0f) : (q > 2097151.0f ? (float3)(2097151.0f) : q);
+    ulong m = (spread3((ulong)q.x) << 2) | (spread3((ulong)q.y) << 1) | spread3((ulong)q.z);
+    keys[t] = ((m >> index_bits) << index_bits) | (ulong)t;
+}
+
+/* Length of the common prefix of sorted keys i and j; -1 outside the array. */
+inline int common_prefix(__global const ulong *keys, int count, int i, int j)
+{
+    if (j < 0 || j >= count) return -1;
+    return (int)clz(keys[i] ^ keys[j]);
+}
+
+/* Internal node i of the binary radix tree over `count` sorted distinct keys (Karras 2012, fig. 4):
+ * the range of keys it covers and its two children. Children below count - 1 are internal nodes,
+ * the others leaves: count - 1 + key index. */
+__kernel void bvh_radix_tree(__global const ulong *keys, int count, __global int *first, __global int *last,
+                             __global int *left, __global int *right)
+{
+    int i = get_global_id(0);
+    if (i >= count - 1) return;
+    int d = common_prefix(keys, count, i, i + 1) > common_prefix(keys, count, i, i - 1) ? 1 : -1;
+    int shortest = common_prefix(keys, count, i, i - d);
+    int reach = 2;  /* an upper bound on the range's length, then the length by binary search */
+    while (common_prefix(keys, count, i, i + reach * d) > shortest) reach *= 2;
+    int length = 0;
+    for (int step = reach / 2; step >= 1; step /= 2)
+        if (common_prefix(keys, count, i, i + (length + step) * d) > shortest) length += step;
+    int j = i + length * d;
+    int node_prefix = common_prefix(keys, count, i, j);
+    int split = 0;  /* the last key sharing more than node_prefix bits with key i */
+    for (int div = 2;; div *= 2) {
+        int step = (length + div - 1) / div;
+        if (common_prefix(keys, count, i, i + (split + step) * d) > node_prefix) split += step;
+        if (step == 1) break;
+    }
+    int gamma = i + split * d + min(d, 0);
+    int lo = min(i, j), hi = max(i, j);
+    first[i] = lo;
+    last[i] = hi;
+    left[i] = lo == gamma ? count - 1 + gamma : gamma;
+    right[i] = hi == gamma + 1 ? count - 1 + gamma + 1 : gamma + 1;
+}
+
+inline float3 min3v(float3 a, float3 b) { return a < b ? a : b; }
+inline float3 max3v(float3 a, float3 b) { return a > b ? a : b; }
+
+/* The record of one lane of the 8-wide tree, the sorted triangles first[l] .. first[l] + count[l] - 1,
+ * written to lane slot[l] % 8 of wide node slot[l] / 8 (layouts: kernels/sdf.cl): box min and max,
+ * and where the lane holds at most `cylinder_max` triangles, a flat cylinder around their mean plane
+ * (centre = area-weighted centroid, axis = unit area vector, radius, half height; radius -1: none);
+ * with winding data, the expansion record: centre, radius, area vector, trace of M and M's first 8
+ * entries, M = sum_t a_t (c_t - centre)^T = S - A centre^T with the first moment S = sum_t a_t c_t^T
+ * (Barill et al. 2018). The radius is the farthest corner's distance where the lane gets a cylinder
+ * (a second pass over its triangles), else the farthest box corner's: larger, so the expansion's
+ * error bound holds either way. `slack` widens the cylinder and radius for float32 rounding.
+ * Each lane sums its own triangles in a fixed order: no atomics, the same bits every run. */
+__kernel void bvh_lanes(__global const float4 *vertices, __global const int *faces, __global const int *first,
+                        __global const int *count, __global const int *slot, __global const int *ref,
+                        int cylinder_max, int lanes, float slack, int winding,
+                        __global float *wide, __global float *expand)
+{
+    int l = get_global_id(0);
+    if (l >= lanes) return;
+    int start = first[l], end = first[l] + count[l];
+    float3 lo = (float3)(INFINITY), hi = (float3)(-INFINITY), area_vec = (float3)(0.0f), weighted = (float3)(0.0f);
+    float3 sx = (float3)(0.0f), sy = (float3)(0.0f), sz = (float3)(0.0f);  /* rows of S */
+    float area = 0.0f;
+    for (int t = start; t < end; ++t) {
+        float3 a = vertices[faces[3 * t]].xyz, b = vertices[faces[3 * t + 1]].xyz, c = vertices[faces[3 * t + 2]].xyz;
+        lo = min3v(lo, min3v(a, min3v(b, c)));
+        hi = max3v(hi, max3v(a, max3v(b, c)));
+        float3 n = 0.5f * cross(b - a, c - a);
+        float s = sqrt(dot(n, n));
+        float3 g = (a + b + c) * (1.0f / 3.0f);
+        area_vec += n;
+        area += s;
+        weighted += s * g;
+        sx += n.x * g;
+        sy += n.y * g;
+        sz += n.z * g;
+    }
+    float3 centre = area > 0.0f ? weighted / area : 0.5f * (lo + hi);
+    float len = sqrt(dot(area_vec, area_vec));
+    float3 axis = len > 0.0f ? area_vec / len : (float3)(0.0f, 0.0f, 1.0f);
+    bool cylinder = count[l] <= cylinder_max;
+    float3 far = max3v(hi - centre, centre - lo);
+    float radius2 = dot(far, far), lateral = 0.0f, height = 0.0f;
+    if (cylinder) {
+        radius2 = 0.0f;
+        for (int t = start; t < end; ++t) {
+            for (int k = 0; k < 3; ++k) {
+                float3 o = vertices[faces[3 * t + k]].xyz - centre;
+                float3 q = cross(o, axis);
+                float z = dot(o, axis);
+                radius2 = fmax(radius2, dot(o, o));
+                lateral = fmax(lateral, dot(q, q));
+                height = fmax(height, z < 0.0f ? -z : z);
+            }
+        }
+    }
+    float radius = sqrt(radius2);
+    float extra = slack + 1e-6f * radius;  /* rounding of the offsets and the axis */
+    int node = slot[l] / 8, lane = slot[l] % 8;
+    __global float *w = wide + node * 16 * 8 + lane;
+    float record[16] = {lo.x, lo.y, lo.z, hi.x, hi.y, hi.z, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f,
+                        -1.0f, 0.0f, as_float(ref[l]), 0.0f};
+    if (cylinder) {
+        record[6] = centre.x; record[7] = centre.y; record[8] = centre.z;
+        record[9] = axis.x; record[10] = axis.y; record[11] = axis.z;
+        record[12] = sqrt(lateral) + extra;
+        record[13] = height + extra;
+    }
+    for (int k = 0; k < 16; ++k) w[8 * k] = record[k];
+    if (!winding) return;
+    float3 mx = sx - area_vec.x * centre, my = sy - area_vec.y * centre, mz = sz - area_vec.z * centre;
+    __global float *e = expand + node * 16 * 8 + lane;
+    float data[16] = {centre.x, centre.y, centre.z, radius + extra, area_vec.x, area_vec.y, area_vec.z,
+                      mx.x + my.y + mz.z, mx.x, mx.y, mx.z, my.x, my.y, my.z, mz.x, mz.y};
+    for (int k = 0; k < 16; ++k) e[8 * k] = data[k];
+}
