@@ -13,6 +13,12 @@ Rows:
                    encode + write (sdf() less bake).
   sdf_accuracy_*   every voxel of an N = 32 grid (R32F) against Open3D's exact unsigned distance and
                    the exact winding number (tests/reference/sdf.py, sum of solid angles).
+  sdf_bunny1m_*    the bunny subdivided twice with trimesh (1.1M triangles, written as an OBJ under
+                   bench/results/meshes): whole process at N = 128 (median of 3) and its peak memory
+                   (the child's ru_maxrss) beside Open3D's whole process (load the OBJ, build the
+                   scene, compute_signed_distance on the same voxel centres, in a child process);
+                   in-process: OBJ parse, from_arrays, grid_for, the BVH build by stage, the
+                   distance and winding kernels; exactness on 2000 random voxels (see _bunny1m).
 """
 
 from __future__ import annotations
@@ -79,7 +85,137 @@ def _split(mesh) -> dict:
     return t
 
 
+OPEN3D_CHILD = """
+import sys
+import numpy as np
+import open3d as o3d
+path, nx, ny, nz, ox, oy, oz, h = sys.argv[1:]
+mesh = o3d.io.read_triangle_mesh(path)
+scene = o3d.t.geometry.RaycastingScene()
+scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
+k, j, i = np.meshgrid(np.arange(int(nz)), np.arange(int(ny)), np.arange(int(nx)), indexing="ij")
+points = (np.stack([i, j, k], axis=-1).reshape(-1, 3) + 0.5) * float(h) + [float(ox), float(oy), float(oz)]
+d = scene.compute_signed_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
+print(float(d.min()))
+"""
+
+PEAK_CHILD = """
+import resource, subprocess, sys
+subprocess.run(sys.argv[1:], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+"""
+
+
+def _peak_gb(args) -> float:
+    """Peak resident memory of the process `args` (its ru_maxrss, through a fresh parent), GB."""
+    import subprocess
+    out = subprocess.run([sys.executable, "-c", PEAK_CHILD, *map(str, args)], check=True,
+                         capture_output=True, text=True).stdout
+    return int(out.split()[-1]) * 1024 / 1e9
+
+
+def _bunny1m_obj() -> Path:
+    """BUNNY subdivided twice (trimesh's midpoint subdivision: the same surface, 16x the triangles),
+    written once as an OBJ under bench/results/meshes."""
+    path = HERE / "results" / "meshes" / f"{BUNNY.stem}-subdivided-x2.obj"
+    if not path.exists():
+        import trimesh
+        loaded = trimesh.load(str(BUNNY), process=False, force="mesh")
+        v, f = loaded.vertices, loaded.faces
+        for _ in range(2):
+            v, f = trimesh.remesh.subdivide(v, f)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        trimesh.Trimesh(v, f, process=False).export(str(tmp), file_type="obj")
+        tmp.replace(path)
+    return path
+
+
+def _bunny1m(report):
+    """The 1.1M-triangle bunny at N = 128: envbake and Open3D whole process, envbake's parts, and
+    exactness. The exact references use BUNNY's own triangles: midpoint subdivision keeps the
+    surface, so its distances and winding numbers are those of the subdivided mesh, and brute
+    force over 69k triangles is affordable."""
+    from envbake import bvh, mesh as mesh_module, runtime, sdf
+    from tests.reference import sdf as ref
+
+    path = _bunny1m_obj()
+    opts = sdf.SdfOptions(resolution=128)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "b.ktx2"
+        cmd = envbake_cmd("sdf", path, "-o", out, "--resolution", 128)
+        time_process(envbake_cmd("sdf", BUNNY, "-o", out, "--resolution", 16), repeat=1)  # program cache
+        whole = time_process(cmd, repeat=3)
+        peak = _peak_gb(cmd)
+        first = out.read_bytes()
+        time_process(cmd, repeat=1)
+        identical = out.read_bytes() == first
+    mesh = mesh_module.load_mesh(path)
+    grid = sdf.grid_for(mesh, opts)
+    row = {"triangles": mesh.report["triangles"], "obj_mb": path.stat().st_size / 1e6, "envbake_s": whole,
+           "envbake_peak_gb": peak, "byte_identical": identical}
+    o3d_args = [str(a) for a in (sys.executable, "-c", OPEN3D_CHILD, path, *grid.dims, *grid.origin, grid.voxel_size)]
+    try:
+        import open3d  # noqa: F401
+        t_o3d = time_process(o3d_args, repeat=1)
+        row.update(open3d_s=t_o3d, open3d_over_envbake=t_o3d / whole, open3d_peak_gb=_peak_gb(o3d_args))
+    except ImportError as exc:
+        row.update(open3d=f"unavailable ({exc})")
+    report("sdf_bunny1m_N128", **row)
+
+    # Where the time goes, in-process (medians of 3).
+    rt = runtime.get()
+    unit = sdf._power_of_two_below(grid.voxel_size)
+    centre = 0.5 * (np.asarray(grid.bounds_min) + np.asarray(grid.bounds_max))
+    local = (mesh.vertices - centre) / unit
+    points = np.zeros((len(local), 4), np.float32)
+    points[:, :3] = local
+    faces32 = mesh.faces.astype(np.int32)
+    device_points = rt.to_device(points)
+    order, keys = bvh._morton_order(rt, device_points, faces32, points)
+    tree = bvh._radix_tree(rt, keys)
+    lanes, packet_start = bvh._collapse(*tree)
+
+    def timed(fn):
+        return median_time(lambda: (fn(), rt.finish()), repeat=3)
+
+    vertices, faces = mesh_module._read(path)
+    parts = {
+        "parse_s": median_time(lambda: mesh_module._read(path), repeat=3),
+        "from_arrays_s": median_time(lambda: mesh_module.from_arrays(vertices, faces), repeat=3),
+        "grid_for_s": median_time(lambda: sdf.grid_for(mesh, opts), repeat=3),
+        "bvh_s": timed(lambda: bvh.build_bvh(local, mesh.faces, rt=rt)),
+        "bvh_morton_sort_s": timed(lambda: bvh._morton_order(rt, device_points, faces32, points)),
+        "bvh_radix_tree_s": timed(lambda: bvh._radix_tree(rt, keys)),
+        "bvh_collapse_s": timed(lambda: bvh._collapse(*tree)),
+        "bvh_packets_s": timed(lambda: bvh._packets(local, faces32[order], packet_start)),
+    }
+    parts["bvh_lanes_s"] = parts["bvh_s"] - sum(parts[k] for k in ("bvh_morton_sort_s", "bvh_radix_tree_s",
+                                                                   "bvh_collapse_s", "bvh_packets_s"))
+    unsigned = median_time(lambda: sdf.bake(mesh, sdf.SdfOptions(resolution=128, sign="none"), grid=grid), repeat=3)
+    signed = median_time(lambda: sdf.bake(mesh, opts, grid=grid), repeat=3)
+    parts.update(distance_kernels_s=unsigned - parts["bvh_s"], winding_s=signed - unsigned)
+    report("sdf_bunny1m_N128_split", **parts)
+
+    # Exactness on 2000 random voxels of the N = 128 volume.
+    volume, grid = sdf.bake(mesh, sdf.SdfOptions(resolution=128, format="r32f"), grid=grid)
+    rng = np.random.default_rng(18)
+    pick = rng.integers(0, volume.size, 2000)
+    nx, ny, nz = grid.dims
+    ijk = np.stack([pick % nx, (pick // nx) % ny, pick // (nx * ny)], axis=1)
+    centres = grid.centres(ijk)
+    coarse = mesh_module.load_mesh(BUNNY)
+    tris = coarse.vertices[coarse.faces]
+    exact = ref.distance(centres, tris)
+    w = ref.winding_number(centres, tris)
+    got = volume.reshape(-1)[pick]
+    diag = float(np.linalg.norm(np.subtract(grid.bounds_max, grid.bounds_min)))
+    report("sdf_bunny1m_exactness", voxels=len(pick), max_dist_err_over_diag=float(np.abs(np.abs(got) - exact).max() / diag),
+           sign_agreement=float(((got < 0) == (np.abs(w) > 0.5)).mean()))
+
+
 def run(report):
+    _bunny1m(report)
     from envbake import sdf
     from envbake.mesh import load_mesh
 

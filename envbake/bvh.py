@@ -44,7 +44,7 @@ NODE_FIELDS = 16     # float8 per wide node, must match kernels/sdf.cl
 PACKET_FIELDS = 32   # float8 per leaf packet (30 used), must match kernels/sdf.cl
 EXPANSION_FIELDS = 16  # float8 per wide node of winding-number data, must match kernels/sdf.cl
 CYLINDER_TRIANGLES = 512  # wide children of at most this many triangles also get a cylinder bound
-PACKET_CHUNK = 1 << 16  # packets derived at a time: bounds the float64 temporaries
+PACKET_CHUNK = 1 << 14  # packets derived at a time: bounds the float64 temporaries (~30 MB)
 
 
 @dataclass
@@ -52,8 +52,14 @@ class Bvh:
     wide: np.ndarray        # float32 (wide nodes * NODE_FIELDS * WIDTH,): 8-wide nodes, see kernels/sdf.cl
     packets: np.ndarray     # float32 (packets * PACKET_FIELDS * WIDTH,): up to 8 triangles each, SoA
     expansion: np.ndarray | None  # float32 (wide nodes * 16 * WIDTH,): winding-number data, see kernels/sdf.cl
-    corners: np.ndarray     # float32 (F, 3, 3): the triangles in sorted order
     order: np.ndarray       # int64 (F,): the input face of each sorted triangle
+    points: np.ndarray      # float32 (V, 4): the vertices as the device read them
+    sorted_faces: np.ndarray  # int32 (F, 3): the faces in sorted order
+
+    @cached_property
+    def corners(self) -> np.ndarray:
+        """float32 (F, 3, 3): the triangles in sorted order."""
+        return self.points[self.sorted_faces, :3]
 
     @cached_property
     def triangles(self) -> np.ndarray:
@@ -128,9 +134,8 @@ def build_bvh(vertices, faces, winding: bool = True, rt=None) -> Bvh:
     rt.to_host(device_wide, out=wide)
     if winding:
         rt.to_host(device_expansion, out=expansion)
-    corners = points[sorted_faces, :3]
     return Bvh(wide.reshape(-1), _packets(vertices, sorted_faces, packet_start),
-               expansion.reshape(-1) if winding else None, corners, order)
+               expansion.reshape(-1) if winding else None, order, points, sorted_faces)
 
 
 def _morton_order(rt, device_points, faces, points):
@@ -161,9 +166,9 @@ def _radix_tree(rt, keys):
         return np.zeros(1, np.int64), np.ones(1, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
     out = [rt.empty(4 * (f - 1)) for _ in range(4)]
     rt.run("bvh_radix_tree", (f - 1,), rt.to_device(keys), np.int32(f), *out)
-    first, last, left, right = (rt.to_host(b, (f - 1,), np.int32).astype(np.int64) for b in out)
-    leaves = np.arange(f, dtype=np.int64)
-    return (np.concatenate([first, leaves]), np.concatenate([last - first + 1, np.ones(f, np.int64)]),
+    first, last, left, right = (rt.to_host(b, (f - 1,), np.int32) for b in out)
+    leaves = np.arange(f, dtype=np.int32)
+    return (np.concatenate([first, leaves]), np.concatenate([last - first + 1, np.ones(f, np.int32)]),
             left, right)
 
 
@@ -242,7 +247,7 @@ def _packets(vertices, sorted_faces, packet_start):
     f = len(sorted_faces)
     columns = [np.ascontiguousarray(vertices[:, i]) for i in range(3)]
     count = np.diff(np.append(packet_start, f))
-    out = np.zeros((len(packet_start), PACKET_FIELDS, WIDTH), np.float32)
+    out = _aligned_zeros((len(packet_start), PACKET_FIELDS, WIDTH))
     for p0 in range(0, len(packet_start), PACKET_CHUNK):
         p1 = min(p0 + PACKET_CHUNK, len(packet_start))
         k = count[p0:p1, None]
@@ -260,6 +265,15 @@ def _packets(vertices, sorted_faces, packet_start):
             block[:, i] = field.reshape(-1, WIDTH)
         block[:, len(fields)] = np.arange(WIDTH)[None, :] < k  # 1: a real triangle (winding sum)
     return out.reshape(-1)
+
+
+def _aligned_zeros(shape, alignment: int = 128) -> np.ndarray:
+    """float32 zeros whose first byte sits on `alignment`: a device may read the array in place
+    (runtime.wrap), with aligned float8 loads."""
+    size = int(np.prod(shape))
+    raw = np.zeros(size + alignment // 4, np.float32)
+    skip = (-raw.ctypes.data % alignment) // 4
+    return raw[skip:skip + size].reshape(shape)
 
 
 def _cross(u, v):

@@ -268,7 +268,7 @@ def _weld(vertices, faces):
     new = np.ones(len(vertices), bool)
     new[1:] = ((ordered[1:, 0] != ordered[:-1, 0]) | (ordered[1:, 1] != ordered[:-1, 1])
                | (ordered[1:, 2] != ordered[:-1, 2]))
-    inverse = np.empty(len(vertices), np.int64)
+    inverse = np.empty(len(vertices), np.int32 if len(vertices) < 2 ** 31 else np.int64)  # half the memory
     inverse[order] = np.cumsum(new) - 1
     return inverse[faces]
 
@@ -292,7 +292,7 @@ def _topology(welded):
     directed = np.concatenate([welded[:, [0, 1]], welded[:, [1, 2]], welded[:, [2, 0]]])
     forward = directed[:, 0] < directed[:, 1]
     low, high = np.where(forward, directed[:, 0], directed[:, 1]), np.where(forward, directed[:, 1], directed[:, 0])
-    key = np.sort((low * (int(welded.max()) + 1) + high) * 2 + forward)  # one int64 per edge use: fast sort
+    key = np.sort((low.astype(np.int64) * (int(welded.max()) + 1) + high) * 2 + forward)  # one int64 per use
     edge = key >> 1
     first = np.flatnonzero(np.concatenate([[True], edge[1:] != edge[:-1]]))
     uses = np.diff(np.append(first, len(key)))

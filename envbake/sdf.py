@@ -157,7 +157,7 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
     items = n_bricks * BRICK ** 3
 
     wide = rt.to_device(bvh.wide)
-    packets = rt.to_device(bvh.packets)
+    packets = rt.wrap(bvh.packets)  # the largest array (128 bytes a triangle): no second copy on a CPU
     signed = options.sign != "none"
     total = n_bricks + items + (items if signed else 0)
     done = 0
