@@ -154,7 +154,8 @@ def _bunny1m(report):
     grid = sdf.grid_for(mesh, opts)
     row = {"triangles": mesh.report["triangles"], "obj_mb": path.stat().st_size / 1e6, "envbake_s": whole,
            "envbake_peak_gb": peak, "byte_identical": identical}
-    o3d_args = [str(a) for a in (sys.executable, "-c", OPEN3D_CHILD, path, *grid.dims, *grid.origin, grid.voxel_size)]
+    o3d_args = [str(a) for a in (sys.executable, "-c", OPEN3D_CHILD, path, *grid.dims, *grid.origin,
+                                 grid.voxel_size)]
     try:
         import open3d  # noqa: F401
         t_o3d = time_process(o3d_args, repeat=1)
@@ -210,7 +211,8 @@ def _bunny1m(report):
     w = ref.winding_number(centres, tris)
     got = volume.reshape(-1)[pick]
     diag = float(np.linalg.norm(np.subtract(grid.bounds_max, grid.bounds_min)))
-    report("sdf_bunny1m_exactness", voxels=len(pick), max_dist_err_over_diag=float(np.abs(np.abs(got) - exact).max() / diag),
+    report("sdf_bunny1m_exactness", voxels=len(pick),
+           max_dist_err_over_diag=float(np.abs(np.abs(got) - exact).max() / diag),
            sign_agreement=float(((got < 0) == (np.abs(w) > 0.5)).mean()))
 
 

@@ -194,7 +194,7 @@ def _collapse(first, count, left, right):
             pick = np.argmax(size[rows], axis=1)
             node = lanes[rows, pick]
             lanes[rows, pick], lanes[rows, k] = left[node], right[node]
-        size = np.where(lanes >= 0, count[np.maximum(lanes, 0)], np.iinfo(np.int64).max)
+        size = np.where(lanes >= 0, count[np.maximum(lanes, 0)], np.iinfo(count.dtype).max)  # empty lanes last
         lanes = np.take_along_axis(lanes, np.argsort(size, axis=1, kind="stable"), axis=1)
         inner.append(frontier)
         inner_lanes.append(lanes)
