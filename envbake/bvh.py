@@ -124,7 +124,7 @@ def build_bvh(vertices, faces, winding: bool = True, rt=None) -> Bvh:
     wide = np.zeros((n_wide, NODE_FIELDS, WIDTH), np.float32)
     wide[:, 0:3], wide[:, 3:6], wide[:, 12] = np.inf, -np.inf, -1.0  # empty lanes: never entered
     expansion = np.zeros((n_wide, EXPANSION_FIELDS, WIDTH), np.float32)
-    device_wide, device_expansion = rt.to_device(wide), rt.to_device(expansion)
+    device_wide, device_expansion = rt.to_device(wide, writable=True), rt.to_device(expansion, writable=True)
     lanes = len(wide_lanes["first"])
     slack = 1e-6 * float(np.abs(points).max() + 1.0)  # float32 rounding: keep cylinders conservative
     rt.run("bvh_lanes", (lanes,), device_points, device_faces, rt.to_device(wide_lanes["first"]),

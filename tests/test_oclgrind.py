@@ -126,9 +126,9 @@ CASES = [
     case("lut-beckmann-schlick-multiscatter", "lut --size 8 --ndf beckmann --geometry schlick --multiscatter "
          "--format rg32f -o {out}", "brdf_lut"),
     case("sdf-winding", "sdf {in}/ball.obj --resolution 8 --format r32f -o {out}",
-         "sdf_brick_distance sdf_voxel_distance sdf_winding_points"),
+         "bvh_morton bvh_radix_tree bvh_lanes sdf_brick_distance sdf_voxel_distance sdf_winding_points"),
     case("sdf-parity", "sdf {in}/ball.obj --resolution 8 --format r32f --sign parity -o {out}",
-         "sdf_brick_distance sdf_voxel_distance sdf_parity"),
+         "bvh_morton bvh_radix_tree bvh_lanes sdf_brick_distance sdf_voxel_distance sdf_parity"),
     # Optimised, Oclgrind 21.10's LLVM turns radical_inverse's bit swaps into llvm.bitreverse.i32,
     # which its interpreter does not implement ("Undefined external function"); GPU compilers do.
     case("preview-ibl", "preview {in}/ibl --lut {in}/lut.ktx2 --size 48x36 --columns 6 --samples 4 -o {out}",
