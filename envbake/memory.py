@@ -29,12 +29,13 @@ MAX_MEMORY_ENV = "ENVBAKE_MAX_MEMORY"
 
 # -- the model's constants (measured; see docs/limits.md) ---------------------------------------
 
-BASELINE = 172 * MiB        # python, numpy, pyopencl and the PoCL CPU device, doing nothing (lut --size 8)
+BASELINE = 138 * MiB        # python, numpy, pyopencl and the PoCL CPU device, doing nothing (lut --size 8)
 IMAGE_LIBRARIES = 40 * MiB  # OpenImageIO and OpenEXR, loaded by the HDRI stages
 MESH_LIBRARIES = 2 * MiB    # what the mesh readers add (sdf of spot.obj, 5856 triangles, at N = 64)
 # Address space a process reserves beyond its resident peak (libraries mapped but not read, thread
-# stacks, malloc arenas): RLIMIT_AS counts it. Measured VmPeak - VmHWM: 620 MiB on 2 cores.
-ADDRESS_SLACK = 640 * MiB
+# stacks, malloc arenas; the CLI's command thread has its own arena): RLIMIT_AS counts it. Measured
+# VmPeak - VmHWM: 665-777 MiB on 2 cores (lut --size 8 ... 4096).
+ADDRESS_SLACK = 800 * MiB
 
 # HDRI source, per source pixel: the file's bytes (hashed), the decoded RGB (half or float), the
 # RGBA float32 copy the bake reads.
@@ -61,9 +62,9 @@ PREFILTER_FIS = 136.0
 PREFILTER_FIXED = 5 * MiB   # irradiance rows (6 · 257² · 48 B at 256² and up), tables, sun list
 # LUT, per texel: the float32 result on the device, its host copy, the encoded file.
 LUT_TEXEL = 16
-# SDF, per voxel: distance on the device, the float32 volume on the host, the sign and encoding.
-SDF_VOXEL = 16
-SDF_TRIANGLE = 600          # per triangle: the mesh arrays, welding, the BVH and its expansions
+# SDF, per voxel (the volume is baked in tiles of brick layers: the device holds one tile).
+SDF_VOXEL = 10               # the float32 volume, one tile on the device, the encoded copy and the file
+SDF_TRIANGLE = 450          # per triangle: the mesh arrays, welding, the BVH and its expansions (1.1M-triangle bunny)
 
 
 class MemoryLimitError(EnvbakeError):
