@@ -189,8 +189,8 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
         items = tile.bricks * BRICK ** 3
         for offset in range(0, items, CHUNK_ITEMS):
             rt.run("sdf_voxel_distance", (min(CHUNK_ITEMS, items - offset),), wide, packets, origin, h, dims,
-                   bricks, np.int32(tile.first_brick + offset // BRICK ** 3), np.int32(min(CHUNK_ITEMS, items - offset)),
-                   np.int32(tile.z0), brick_leaf, candidate_count, candidates, dist)
+                   bricks, start, np.int32(offset), np.int32(items), np.int32(tile.z0), brick_leaf,
+                   candidate_count, candidates, dist)
         slab = volume[tile.z0:tile.z1]
         rt.to_host(dist, out=slab)  # exactly the slab's bytes: the buffer's head
         if winding:

@@ -242,8 +242,11 @@ inline int nearest_candidates(float3 p, float d, int leaf, float spread, float e
         int child[WIDTH];
         store8f(child_dist2(p, w), lb);
         store8i(as_int8(w[14]), child);
-        for (int c = 0; c < WIDTH; ++c)
-            if (lb[c] <= reach2) stack[sp++] = child[c];
+        for (int c = 0; c < WIDTH; ++c) {
+            if (lb[c] > reach2) continue;
+            if (sp == STACK) return -1;  /* a shell too wide to walk here: its voxels search the tree */
+            stack[sp++] = child[c];
+        }
     }
     return n;
 }
@@ -270,17 +273,18 @@ __kernel void sdf_brick_distance(__global const float8 *wide, __global const flo
                                             candidates + CANDIDATES * t);
 }
 
-/* Unsigned distance of every voxel of a tile (work-item 0 = the first voxel of brick brick_offset;
+/* Unsigned distance of every voxel of a tile (item 0 = the first voxel of brick brick_offset, the
+ * tile's first: brick_leaf and the candidate lists are the tile's;
  * dist holds the tile's z layers from z_offset). Where the brick listed its candidate leaves the
  * voxel takes the nearest of them; else it searches the tree from the exact distance to the leaf
  * nearest the brick's centre: a true upper bound, and usually within a hair of the answer. */
 __kernel void sdf_voxel_distance(__global const float8 *wide, __global const float8 *packets,
                                  float4 origin, float h, int4 dims, int4 bricks, int brick_offset,
-                                 int tile_items, int z_offset, __global const int *brick_leaf,
+                                 int item_offset, int tile_items, int z_offset, __global const int *brick_leaf,
                                  __global const int *candidate_count, __global const int *candidates,
                                  __global float *dist)
 {
-    int item = get_global_id(0);
+    int item = get_global_id(0) + item_offset;  /* launched in chunks of a tile */
     if (item >= tile_items) return;
     int brick;
     int4 v;

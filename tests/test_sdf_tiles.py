@@ -80,3 +80,18 @@ def test_memory_beside_the_volume_does_not_grow_with_the_grid():
     grown = large["peak"] - small["peak"]
     volume_grown = large["volume"] - small["volume"]
     assert grown <= 1.25 * volume_grown + 16 * 2 ** 20, (grown / 2 ** 20, volume_grown / 2 ** 20)
+
+
+def test_a_tile_launched_in_chunks_against_brute_force(monkeypatch):
+    """A tile's voxels go to the device in launches of CHUNK_ITEMS work-items; every launch must read
+    its own bricks' nearest leaves and candidate lists (the second launch of a tile once read those
+    of bricks a chunk earlier: wrong distances on the bunny at N = 128)."""
+    monkeypatch.setattr(sdf, "CHUNK_ITEMS", 1 << 12)  # many launches per tile at a small N
+    mesh = meshes.load("scan-with-holes")
+    volume, grid = sdf.bake(mesh, sdf.SdfOptions(resolution=40, format="r32f", sign="none"))
+    pick = np.random.default_rng(19).integers(0, volume.size, 300)
+    nx, ny, _ = grid.dims
+    ijk = np.stack([pick % nx, (pick // nx) % ny, pick // (nx * ny)], axis=1)
+    exact = ref.distance(grid.centres(ijk), mesh.vertices[mesh.faces])
+    diag = float(np.linalg.norm(np.subtract(grid.bounds_max, grid.bounds_min)))
+    assert np.abs(volume.reshape(-1)[pick] - exact).max() <= 1e-5 * diag
