@@ -115,11 +115,11 @@ CLUSTER_REPEAT = 3
 
 def _cluster_manifest(hdris: list[Path], meshes: list[Path]) -> str:
     """16 bakes of over 1 s each on one of two workers: every HDRI prefiltered at 512², every
-    mesh's SDF at 224³ and at 256³ (at 256² a prefilter or at 192³ an SDF can take under 0.5 s)."""
+    mesh's SDF at 256³ and at 288³ (at 224³ the smallest meshes bake in 0.9-1.0 s)."""
     hdri_list = ", ".join(f'"{p}"' for p in hdris)
     mesh_list = ", ".join(f'"{p}"' for p in meshes)
     text = f'[[bake]]\nkind = "prefilter"\ninputs = [{hdri_list}]\noutput = "out/{{stem}}_ibl"\nface_size = 512\n\n'
-    for resolution in (224, 256):
+    for resolution in (256, 288):
         text += (f'[[bake]]\nkind = "sdf"\ninputs = [{mesh_list}]\noutput = "out/{{stem}}_{resolution}_sdf.ktx2"\n'
                  f'resolution = {resolution}\n\n')
     return text

@@ -162,9 +162,9 @@ def test_a_killed_worker_loses_nothing_and_nothing_is_placed_twice(tmp_path, sou
     placed: list[str] = []
     copy = eb_cluster.copy_from_cache
 
-    def counting_copy(root, cache_, job, previous):
+    def counting_copy(root, cache_, job, previous, **how):
         placed.append(job.output)
-        return copy(root, cache_, job, previous)
+        return copy(root, cache_, job, previous, **how)
 
     monkeypatch.setattr(eb_cluster, "copy_from_cache", counting_copy)
     name = eb.PAUSE_ENV  # a lambda, pickled by value: os.environ.__setitem__ would set a copy's
@@ -228,6 +228,22 @@ def test_a_corrupt_mesh_fails_once_with_its_message_and_keep_going_finishes_the_
                    cwd=tmp_path / "p", check=1)
     assert "envbake: error: meshes/slab.obj: a face refers to a vertex that does not exist" in proc.stderr
     assert proc.stdout.splitlines()[-1] == f"{BAKES - 1} skipped, 1 failed"
+
+
+def test_a_bakes_warnings_reach_the_client_as_a_local_builds_do(tmp_path, sources, client):
+    """A mesh with one face missing bakes with a warning (not watertight): the cluster's --json
+    reports it for that bake, word for word as a local build does."""
+    manifest = _project(tmp_path / "p", sources)
+    open_box = "\n".join(line for line in (tmp_path / "p" / "meshes" / "box.obj").read_text().splitlines()
+                         if line != "f 1 3 2")
+    (tmp_path / "p" / "meshes" / "box.obj").write_text(open_box + "\n")
+    local = eb.build(manifest, BuildOptions(jobs=1))
+    expected = {job.output: job.warnings for job in local.jobs}
+    assert any("watertight" in w for w in expected["out/box_sdf.ktx2"])
+    shutil.rmtree(tmp_path / "p" / "out")
+    (tmp_path / "p" / STATE_FILE).unlink()
+    result = eb.build(manifest, BuildOptions(scheduler=client, cache=tmp_path / "cache"))
+    assert {job.output: job.warnings for job in result.jobs} == expected
 
 
 def test_keys_record_the_workers_device_not_the_clients(tmp_path, sources, client, monkeypatch):

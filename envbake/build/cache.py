@@ -44,8 +44,11 @@ def _cache_entry_intact(entry: Path, target: Path) -> bool:
         return False
 
 
-def copy_from_cache(root: Path, cache: Path, job: Job, previous: dict) -> None:
-    """Copy a cache entry through a stage folder into place; a damaged entry leaves the job to bake."""
+def copy_from_cache(root: Path, cache: Path, job: Job, previous: dict, move: bool = False) -> None:
+    """Copy a cache entry through a stage folder into place; a damaged entry leaves the job to bake.
+    move=True (a cache private to this build, on this machine: `--scheduler local:N` without
+    --cache) renames the entry's files instead and takes their sha256 from its entry.json, as the
+    local pool takes its own workers' files: the entry is gone afterwards."""
     t0 = time.perf_counter()
     entry = _cache_entry(cache, job.key)
     stage = new_stage(root, job)
@@ -53,6 +56,8 @@ def copy_from_cache(root: Path, cache: Path, job: Job, previous: dict) -> None:
         files = _entry_files(entry, root / job.output)
         for rel, digest in files.items():
             (stage / rel).parent.mkdir(parents=True, exist_ok=True)
+            if move and _rename(entry / "files" / rel, stage / rel):
+                continue
             shutil.copyfile(entry / "files" / rel, stage / rel)
             if sha256(stage / rel) != digest:
                 raise ValueError(f"{rel} does not match its sha256")
@@ -64,6 +69,16 @@ def copy_from_cache(root: Path, cache: Path, job: Job, previous: dict) -> None:
         pass
     finally:  # also on an interrupt: no stage is left behind
         shutil.rmtree(stage, ignore_errors=True)
+        if move:
+            shutil.rmtree(entry, ignore_errors=True)
+
+
+def _rename(source: Path, target: Path) -> bool:
+    try:
+        os.replace(source, target)
+        return True
+    except OSError:  # another file system: copy and check instead
+        return False
 
 
 def store_in_cache(root: Path, cache: Path, job: Job) -> None:

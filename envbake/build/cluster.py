@@ -79,9 +79,21 @@ def start_local_cluster(workers: int):
     import distributed
 
     threads = max(1, (os.cpu_count() or 1) // workers)
-    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
+    cfg = {"distributed.worker.multiprocessing-method": "forkserver",
+           # Dask's own monitoring wakes every 10-500 ms for a dashboard no one sees here: on 2 idle
+           # workers it took 7.5 % of a 2-core machine (1.5 CPU-s in 10 s), 1 % with these
+           "distributed.worker.profile.enabled": False,
+           "distributed.admin.system-monitor.interval": "10s",
+           "distributed.admin.tick.interval": "500ms",
+           "distributed.worker.memory.monitor-interval": "500ms",
+           # the local pool's workers' environment: Dask's MALLOC_TRIM_THRESHOLD_ (it returns freed
+           # memory to the system at once) made a 224^3 bunny SDF take 2.6x the page faults
+           "distributed.nanny.pre-spawn-environ": {
+               k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()
+               if k != "MALLOC_TRIM_THRESHOLD_"}}
+    with dask.config.set(cfg):
         return distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                        dashboard_address=":0",  # any free port: another Dask may hold 8787
+                                        dashboard_address=None,
                                         silence_logs=logging.CRITICAL,
                                         env={"POCL_MAX_PTHREAD_COUNT": str(threads)})
 
@@ -195,7 +207,8 @@ class Cluster:
                 os.kill(nanny.process.pid, 9)
 
     def _place(self, job: Job, result: dict, wall: float, state: State) -> None:
-        for warning in result["warnings"]:  # logged here, so the CLI's handler and --quiet apply
+        job.warnings = list(result["warnings"])  # --json reports them per bake, as a local build's
+        for warning in job.warnings:  # logged here, so the CLI's handler and --quiet apply
             log.warning(warning)
         job.worker = result["worker"] or ""
         job.run_seconds = job.seconds = result["run_s"]
@@ -203,7 +216,7 @@ class Cluster:
         if result["error"] is not None:
             job.status, job.error = "failed", result["error"]
             return
-        copy_from_cache(self.root, self.cache, job, state.outputs(job.output))
+        copy_from_cache(self.root, self.cache, job, state.outputs(job.output), move=self._own_cache)
         if job.status == "cached":
             job.status, job.seconds = "baked", result["run_s"]
         else:
