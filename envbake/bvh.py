@@ -131,11 +131,11 @@ def build_bvh(vertices, faces, winding: bool = True, rt=None) -> Bvh:
            rt.to_device(wide_lanes["count"]), rt.to_device(wide_lanes["slot"]), rt.to_device(wide_lanes["ref"]),
            np.int32(CYLINDER_TRIANGLES), np.int32(lanes),
            np.float32(slack), np.int32(winding), device_wide, device_expansion)
+    packets = _packets(vertices, sorted_faces, packet_start)  # on the host while the device fills the lanes
     rt.to_host(device_wide, out=wide)
     if winding:
         rt.to_host(device_expansion, out=expansion)
-    return Bvh(wide.reshape(-1), _packets(vertices, sorted_faces, packet_start),
-               expansion.reshape(-1) if winding else None, order, points, sorted_faces)
+    return Bvh(wide.reshape(-1), packets, expansion.reshape(-1) if winding else None, order, points, sorted_faces)
 
 
 def _morton_order(rt, device_points, faces, points):

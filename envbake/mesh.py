@@ -13,6 +13,7 @@ normals does not read as a hole.
 from __future__ import annotations
 
 import re
+import threading
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,10 +31,42 @@ class Mesh:
     """float64 (V, 3) positions, in mesh units, after node transforms."""
     faces: np.ndarray
     """int64 (F, 3) vertex indices of the non-degenerate triangles."""
-    report: dict = field(default_factory=dict)
-    """triangles, watertight, winding_consistent, degenerate_skipped, open_edges."""
+    _report: "dict | _Background" = field(default_factory=dict, repr=False)
     name: str = "mesh"
     """The file it came from (or the name given to from_arrays), for error messages."""
+
+    @property
+    def report(self) -> dict:
+        """triangles, watertight, winding_consistent, open_edges, degenerate_skipped (the topology is
+        computed on a thread from_arrays starts: a bake builds its BVH meanwhile)."""
+        if isinstance(self._report, _Background):
+            self._report = self._report.result()
+        return self._report
+
+
+class _Background(threading.Thread):
+    """fn(*args) on a thread; result() waits for it and returns its value or raises its error. numpy
+    releases the GIL in its sorts, number parsing and array loops, so this runs beside the caller
+    on a second core."""
+
+    def __init__(self, fn, *args):
+        super().__init__(name="envbake-mesh")
+        self._call, self._value, self._error = (fn, args), None, None
+        self.start()
+
+    def run(self):
+        fn, args = self._call
+        try:
+            self._value = fn(*args)
+        except BaseException as exc:  # handed to the caller of result()
+            self._error = exc
+        self._call = None
+
+    def result(self):
+        self.join()
+        if self._error is not None:
+            raise self._error
+        return self._value
 
 
 def load_mesh(path) -> Mesh:
@@ -59,14 +92,12 @@ def from_arrays(vertices, faces, name="mesh") -> Mesh:
     if not np.isfinite(used).all():
         bad = int((~np.isfinite(used).all(axis=1)).sum())
         raise InputError(name, f"{bad} vertices are NaN or infinite")
-    welded = _weld(vertices, faces)
-    keep = _non_degenerate(vertices, faces, welded, float(np.abs(used).max()))
+    keep = _non_degenerate(vertices, faces, float(np.abs(used).max()))
     skipped = int(len(faces) - keep.sum())
-    faces, welded = faces[keep], welded[keep]
+    faces = faces[keep]
     if len(faces) == 0:
         raise InputError(name, f"all {skipped} triangles are degenerate (zero area)")
-    report = {"triangles": int(len(faces)), **_topology(welded), "degenerate_skipped": skipped}
-    return Mesh(vertices, faces, report, str(name))
+    return Mesh(vertices, faces, _Background(_report, vertices, faces, skipped), str(name))
 
 
 # -- helpers -------------------------------------------------------------------------------------
@@ -147,45 +178,50 @@ def _read_plain_obj(path: Path):
     if not is_v.any() or not is_f.any():
         return None
 
-    v_lines = np.flatnonzero(is_v)
-    v_text, v_offsets = _record_text(data, starts, ends, v_lines)
-    coordinates = _tokens_per_line(_token_starts(v_text), v_offsets)
-    if (coordinates < 3).any():
-        raise InputError(path, f"line {v_lines[np.argmax(coordinates < 3)] + 1}: a vertex needs x, y and z")
-    if (coordinates != 3).any():  # w or colour columns: trimesh
-        return None
-    vertices = _parse_numbers(v_text, np.float64)
-    if vertices is None or len(vertices) != 3 * len(v_lines):
-        return None
-    del v_text
-
-    f_lines = np.flatnonzero(is_f)
-    f_text, f_offsets = _record_text(data, starts, ends, f_lines)
-    del data, b, starts, ends, first, second, third
-    at = _token_starts(f_text)
-    counts = _tokens_per_line(at, f_offsets)
-    if (counts < 3).any():
-        return None
-    if (f_text == ord("/")).any():  # v/vt/vn: the first number of each token
-        index = _parse_indices(f_text, at)
-    else:  # numbers only: numpy's parser is 4x faster than reading digit columns
-        index = _parse_numbers(f_text, np.int64)
-        if index is not None and (len(index) != len(at) or (f_text == ord(".")).any() or (f_text == ord("e")).any()):
-            index = None
-    if index is None:
-        return None
-    if (index == 0).any():
-        line = f_lines[np.searchsorted(np.cumsum(counts), np.argmax(index == 0), side="right")] + 1
-        raise InputError(path, f"line {line}: face index 0 (OBJ indices start at 1)")
-    negative = index < 0
-    if negative.any():  # relative: -1 is the last vertex before the face's line
-        line = f_lines[np.searchsorted(np.cumsum(counts), np.argmax(negative), side="right")]
-        if v_lines[-1] > line:  # vertices after it: trimesh counts from the end of the file; so do we, there
+    # numpy ends a parse at a bad number with a DeprecationWarning (or, under -W error, raises it):
+    # silenced once here, not in each parse: the filters are process-wide and two parses overlap
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        v_lines = np.flatnonzero(is_v)
+        v_text, v_offsets = _record_text(data, starts, ends, v_lines)
+        vertices = _Background(_parse_numbers, v_text, np.float64)  # beside the checks and the faces' parse
+        coordinates = _tokens_per_line(_token_starts(v_text), v_offsets)
+        if (coordinates < 3).any():
+            raise InputError(path, f"line {v_lines[np.argmax(coordinates < 3)] + 1}: a vertex needs x, y and z")
+        if (coordinates != 3).any():  # w or colour columns: trimesh
             return None
-        index = np.where(negative, index + len(v_lines), index - 1)
-    else:
-        index -= 1
-    return vertices.reshape(-1, 3), _fan(index, counts)
+        del v_text
+
+        f_lines = np.flatnonzero(is_f)
+        f_text, f_offsets = _record_text(data, starts, ends, f_lines)
+        del data, b, starts, ends, first, second, third
+        at = _token_starts(f_text)
+        counts = _tokens_per_line(at, f_offsets)
+        if (counts < 3).any():
+            return None
+        if (f_text == ord("/")).any():  # v/vt/vn: the first number of each token
+            index = _parse_indices(f_text, at)
+        else:  # numbers only: numpy's parser is 4x faster than reading digit columns
+            index = _parse_numbers(f_text, np.int64)
+            if index is not None and (len(index) != len(at) or (f_text == ord(".")).any() or (f_text == ord("e")).any()):
+                index = None
+        if index is None:
+            return None
+        vertices = vertices.result()
+        if vertices is None or len(vertices) != 3 * len(v_lines):
+            return None
+        if (index == 0).any():
+            line = f_lines[np.searchsorted(np.cumsum(counts), np.argmax(index == 0), side="right")] + 1
+            raise InputError(path, f"line {line}: face index 0 (OBJ indices start at 1)")
+        negative = index < 0
+        if negative.any():  # relative: -1 is the last vertex before the face's line
+            line = f_lines[np.searchsorted(np.cumsum(counts), np.argmax(negative), side="right")]
+            if v_lines[-1] > line:  # vertices after it: trimesh counts from the end of the file; so do we, there
+                return None
+            index = np.where(negative, index + len(v_lines), index - 1)
+        else:
+            index -= 1
+        return vertices.reshape(-1, 3), _fan(index, counts)
 
 
 def _record_text(data: bytes, starts, ends, lines):
@@ -251,13 +287,16 @@ def _fan(index, counts) -> np.ndarray:
 
 
 def _parse_numbers(text, dtype):
-    """Whitespace-separated numbers, or None if one does not parse."""
+    """Whitespace-separated numbers, or None if one does not parse (a bad token ends the parse early:
+    a short array, a ValueError, or the DeprecationWarning raised as an error)."""
     try:
-        with warnings.catch_warnings():  # a bad token ends the parse early (a warning or an error)
-            warnings.simplefilter("ignore", DeprecationWarning)
-            return np.fromstring(text, dtype=dtype, sep=" ")
-    except ValueError:
+        return np.fromstring(text, dtype=dtype, sep=" ")
+    except (ValueError, DeprecationWarning):
         return None
+
+
+def _report(vertices, faces, skipped) -> dict:
+    return {"triangles": int(len(faces)), **_topology(_weld(vertices, faces)), "degenerate_skipped": skipped}
 
 
 def _weld(vertices, faces):
@@ -273,17 +312,17 @@ def _weld(vertices, faces):
     return inverse[faces]
 
 
-def _non_degenerate(vertices, faces, welded, reach):
-    """Faces with three distinct corners and a non-zero area. The mesh is scaled by a power of two
+def _non_degenerate(vertices, faces, reach):
+    """Faces with a non-zero area (which rules out two corners at one position, welded or not: an
+    edge of length 0 makes the cross product exactly 0). The mesh is scaled by a power of two
     (exact) to coordinates of at most 1 first (`reach`: the largest |coordinate| of a used vertex),
     so the cross products neither overflow at 1e200 nor underflow at 1e-200."""
-    distinct = (welded[:, 0] != welded[:, 1]) & (welded[:, 1] != welded[:, 2]) & (welded[:, 0] != welded[:, 2])
     exponent = -np.frexp(reach)[1]
     x, y, z = (np.ldexp(vertices[:, k], exponent) for k in range(3))
     ax, ay, az = x[faces[:, 0]], y[faces[:, 0]], z[faces[:, 0]]
     ux, uy, uz = x[faces[:, 1]] - ax, y[faces[:, 1]] - ay, z[faces[:, 1]] - az
     vx, vy, vz = x[faces[:, 2]] - ax, y[faces[:, 2]] - ay, z[faces[:, 2]] - az
-    return distinct & ((uy * vz != uz * vy) | (uz * vx != ux * vz) | (ux * vy != uy * vx))
+    return (uy * vz != uz * vy) | (uz * vx != ux * vz) | (ux * vy != uy * vx)
 
 
 def _topology(welded):

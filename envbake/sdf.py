@@ -86,14 +86,18 @@ def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progres
     mesh = mesh_path if isinstance(mesh_path, Mesh) else load_mesh(mesh_path)
     grid = grid_for(mesh, options)  # a grid too large is refused before the mesh is reported
     _check_memory(mesh, grid, options)
+
+    def describe():  # once the BVH is built: the mesh's topology is found on a thread meanwhile
+        report = mesh.report
+        log.info(f"sdf: {report['triangles']} triangles, watertight: {_yes(report['watertight'])}, "
+                 f"winding consistent: {_yes(report['winding_consistent'])}, "
+                 f"degenerate faces skipped: {report['degenerate_skipped']}")
+        if not report["watertight"]:
+            log.warning(f"sdf: {mesh.name}: the mesh is not watertight ({report['open_edges']} open edges); "
+                        f"the {options.sign} sign is a best guess there")
+
+    volume, grid = bake(mesh, options, progress, grid, on_bvh=describe)
     report = mesh.report
-    log.info(f"sdf: {report['triangles']} triangles, watertight: {_yes(report['watertight'])}, "
-             f"winding consistent: {_yes(report['winding_consistent'])}, "
-             f"degenerate faces skipped: {report['degenerate_skipped']}")
-    if not report["watertight"]:
-        log.warning(f"sdf: {mesh.name}: the mesh is not watertight ({report['open_edges']} open edges); "
-                    f"the {options.sign} sign is a best guess there")
-    volume, grid = bake(mesh, options, progress, grid)
     encoded, encoding = _encode(volume, options.format, grid.voxel_size, mesh.name)
     if options.format != "r8" and encoding["scale"] != 1.0:
         log.info(f"sdf: mesh units do not fit {options.format}: it stores multiples of {encoding['scale']:.6g} "
@@ -133,12 +137,12 @@ def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progres
 
 
 def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = None, grid: Grid | None = None,
-         tile_bricks: int | None = None):
+         tile_bricks: int | None = None, on_bvh: Callable[[], None] | None = None):
     """Signed distance volume of `mesh` (a Mesh, or (vertices, faces)) -> (float32 (nz, ny, nx), Grid).
     `grid`: grid_for(mesh, options), when the caller has it already. The volume is baked a tile at a
     time, each tile a slab of whole brick layers of about `tile_bricks` bricks (default TILE_VOXELS
     voxels' worth; at least one layer), so beside the volume the memory it needs is one tile's;
-    `progress(done, total)` counts bricks."""
+    `progress(done, total)` counts bricks; `on_bvh()` is called once the BVH is built."""
     check_options(options)
     if not isinstance(mesh, Mesh):
         from .mesh import from_arrays
@@ -154,6 +158,8 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
     centre = 0.5 * (np.asarray(grid.bounds_min) + np.asarray(grid.bounds_max))
     rt = runtime.get(options.device)
     bvh = build_bvh((mesh.vertices - centre) / unit, mesh.faces, winding=options.sign == "winding", rt=rt)
+    if on_bvh:
+        on_bvh()
     origin = np.zeros(4, np.float32)
     origin[:3] = (np.asarray(grid.origin) - centre) / unit
     h = np.float32(grid.voxel_size / unit)

@@ -218,8 +218,10 @@ inline int nearest_candidates(float3 p, float d, int leaf, float spread, float e
     }
     float curve = far ? spread * spread / (2.0f * (d - spread)) : 0.0f;
     int stack[STACK];
+    float stack_d[STACK];
     int sp = 0, n = 0;
-    stack[sp++] = 0;
+    stack[sp] = 0;
+    stack_d[sp++] = 0.0f;
     while (sp > 0) {
         int node = stack[--sp];
         if (node < 0) {
@@ -242,10 +244,17 @@ inline int nearest_candidates(float3 p, float d, int leaf, float spread, float e
         int child[WIDTH];
         store8f(child_dist2(p, w), lb);
         store8i(as_int8(w[14]), child);
+        int base = sp;
         for (int c = 0; c < WIDTH; ++c) {
             if (lb[c] > reach2) continue;
             if (sp == STACK) return -1;  /* a shell too wide to walk here: its voxels search the tree */
-            stack[sp++] = child[c];
+            int i = sp++;  /* nearest on top: where the list overflows, it does so after few leaves */
+            for (; i > base && stack_d[i - 1] < lb[c]; --i) {
+                stack[i] = stack[i - 1];
+                stack_d[i] = stack_d[i - 1];
+            }
+            stack[i] = child[c];
+            stack_d[i] = lb[c];
         }
     }
     return n;
