@@ -11,11 +11,12 @@ Rows:
                    (a process that only imports envbake.cli), mesh load, BVH build, distance kernels
                    (bake without sign less the BVH), winding sign (bake less bake without sign), and
                    encode + write (sdf() less bake).
-  sdf_bunny_scaling_N128/256/512  whole process at each N (median of 3; 1 at N = 512), each as a
-                   ratio to the previous N; at N = 512 also the process's peak memory (ru_maxrss)
-                   beside the size of the file it writes.
-  sdf_bunny_kernels_N*  each kernel's time inside one in-process bake (the queue drained after
-                   every launch), the host's share (bake less kernels) and the tiles baked.
+  sdf_bunny_scaling_N128/256/512  whole process at each N (median of 3), each as a ratio to the
+                   previous N, and the load average after its runs; at N = 512 also the process's
+                   peak memory (ru_maxrss) beside the size of the file it writes. All taken before
+                   any in-process bake of the bench (run_scaling).
+  sdf_bunny_kernels_N*  each kernel's time inside one bake in a child process (the queue drained
+                   after every launch), the host's share (bake less kernels) and the tiles baked.
   sdf_accuracy_*   every voxel of an N = 32 grid (R32F) against Open3D's exact unsigned distance and
                    the exact winding number (tests/reference/sdf.py, sum of solid angles).
   sdf_bunny1m_*    the bunny subdivided twice with trimesh (1.1M triangles, written as an OBJ under
@@ -248,31 +249,51 @@ def _kernel_times(mesh, n) -> dict:
             "bake_s": whole, "tiles": len(tiles)}
 
 
-def run_scaling(report):
-    """The 69k bunny at N = 128, 256, 512: whole process, ratio per doubling, peak memory, kernels."""
-    from envbake.mesh import load_mesh
+KERNEL_TIMES_CHILD = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+import bench_sdf
+from envbake.mesh import load_mesh
+print(json.dumps(bench_sdf._kernel_times(load_mesh(bench_sdf.BUNNY), int(sys.argv[2]))))
+"""
 
-    mesh = load_mesh(BUNNY)
-    previous = None
+
+def run_scaling(report):
+    """The 69k bunny at N = 128, 256, 512: whole process, ratio per doubling, peak memory, kernels.
+
+    Every whole-process time is taken first, median of 3 at each N, and the kernel times each in
+    a child of their own, so no bake of this process (its device context, its arrays) lives beside
+    a timed one. load_1min: the machine's load average just after each N's runs (a 2-core machine
+    shared with other work reads slow there)."""
+    import json
+    import os
+    import subprocess
+
+    times = {}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bunny_sdf.ktx2"
         time_process(envbake_cmd("sdf", BUNNY, "-o", out, "--resolution", 16), repeat=1)  # warm the cache
         for n in (128, 256, 512):
-            cmd = envbake_cmd("sdf", BUNNY, "-o", out, "--resolution", n)
-            t = time_process(cmd, repeat=3 if n < 512 else 1)
-            row = {"envbake_s": t}
-            if previous:
-                row["cost_over_previous_N"] = t / previous
-            if n == 512:
-                row.update(peak_mb=_peak_gb(cmd) * 1e9 / 2 ** 20, output_file_mb=out.stat().st_size / 2 ** 20)
-            report(f"sdf_bunny_scaling_N{n}", **row)
-            report(f"sdf_bunny_kernels_N{n}", **_kernel_times(mesh, n))
-            previous = t
+            times[n] = (time_process(envbake_cmd("sdf", BUNNY, "-o", out, "--resolution", n), repeat=3),
+                        os.getloadavg()[0])
+        cmd = envbake_cmd("sdf", BUNNY, "-o", out, "--resolution", 512)
+        peak = {"peak_mb": _peak_gb(cmd) * 1e9 / 2 ** 20, "output_file_mb": out.stat().st_size / 2 ** 20}
+    previous = None
+    for n, (t, load) in times.items():
+        row = {"envbake_s": t, "load_1min": load}
+        if previous:
+            row["cost_over_previous_N"] = t / previous
+        report(f"sdf_bunny_scaling_N{n}", **row, **(peak if n == 512 else {}))
+        previous = t
+    for n in times:
+        kernels = subprocess.run([sys.executable, "-c", KERNEL_TIMES_CHILD, str(HERE), str(n)], check=True,
+                                 capture_output=True, text=True, cwd=ROOT).stdout
+        report(f"sdf_bunny_kernels_N{n}", **json.loads(kernels.splitlines()[-1]))
 
 
 def run(report):
+    run_scaling(report)  # first: whole-process times before this process opens a device (_bunny1m's split)
     _bunny1m(report)
-    run_scaling(report)
     from envbake import sdf
     from envbake.mesh import load_mesh
 
