@@ -327,15 +327,24 @@ def _non_degenerate(vertices, faces, reach):
 
 def _topology(welded):
     """Open edges, watertightness and orientation consistency of the welded triangles, from one sort
-    of the edges: each edge as (smaller corner, larger corner, traversed forward)."""
-    directed = np.concatenate([welded[:, [0, 1]], welded[:, [1, 2]], welded[:, [2, 0]]])
-    forward = directed[:, 0] < directed[:, 1]
-    low, high = np.where(forward, directed[:, 0], directed[:, 1]), np.where(forward, directed[:, 1], directed[:, 0])
-    key = np.sort((low.astype(np.int64) * (int(welded.max()) + 1) + high) * 2 + forward)  # one int64 per use
-    edge = key >> 1
-    first = np.flatnonzero(np.concatenate([[True], edge[1:] != edge[:-1]]))
+    of the edges: each edge as (smaller corner, larger corner, traversed forward), one int64 a use,
+    sorted in place (the topology is found beside the BVH build: its memory adds to the build's)."""
+    f = len(welded)
+    n = int(welded.max()) + 1
+    key = np.empty(3 * f, np.int64)
+    for i, (u, v) in enumerate(((0, 1), (1, 2), (2, 0))):
+        a, b = welded[:, u], welded[:, v]
+        part = key[i * f:(i + 1) * f]
+        np.multiply(np.minimum(a, b), n, out=part, dtype=np.int64)
+        part += np.maximum(a, b)
+        part <<= 1
+        part += a < b
+    key.sort()
+    forward = (key & 1).astype(np.int8)
+    key >>= 1  # the edge alone
+    first = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
     uses = np.diff(np.append(first, len(key)))
-    forward_count = np.add.reduceat(key & 1, first)
+    forward_count = np.add.reduceat(forward, first, dtype=np.int64)
     open_edges = int((uses == 1).sum())
     manifold = bool((uses == 2).all())
     # Consistent winding: each edge shared by two faces is traversed once each way.
