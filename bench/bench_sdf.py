@@ -23,7 +23,8 @@ Rows:
                    bench/results/meshes): whole process at N = 128 (median of 3) and its peak memory
                    (the child's ru_maxrss) beside Open3D's whole process (load the OBJ, build the
                    scene, compute_signed_distance on the same voxel centres, in a child process);
-                   in-process: OBJ parse, from_arrays, grid_for, the BVH build by stage, the
+                   in-process: OBJ parse, from_arrays (alone, and with the topology report its
+                   thread computes), grid_for, the BVH build by stage, the
                    distance and winding kernels; exactness on 2000 random voxels (see _bunny1m).
 """
 
@@ -190,6 +191,8 @@ def _bunny1m(report):
     parts = {
         "parse_s": median_time(lambda: mesh_module._read(path), repeat=3),
         "from_arrays_s": median_time(lambda: mesh_module.from_arrays(vertices, faces), repeat=3),
+        # the topology report: on a thread that the whole process overlaps with the BVH build
+        "from_arrays_and_report_s": median_time(lambda: mesh_module.from_arrays(vertices, faces).report, repeat=3),
         "grid_for_s": median_time(lambda: sdf.grid_for(mesh, opts), repeat=3),
         "bvh_s": timed(lambda: bvh.build_bvh(local, mesh.faces, rt=rt)),
         "bvh_morton_sort_s": timed(lambda: bvh._morton_order(rt, device_points, faces32, points)),
