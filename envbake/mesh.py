@@ -12,6 +12,7 @@ normals does not read as a hole.
 
 from __future__ import annotations
 
+import contextlib
 import re
 import threading
 import warnings
@@ -180,11 +181,13 @@ def _read_plain_obj(path: Path):
 
     # numpy ends a parse at a bad number with a DeprecationWarning (or, under -W error, raises it):
     # silenced once here, not in each parse: the filters are process-wide and two parses overlap
-    with warnings.catch_warnings():
+    # (every way out waits for the vertices' parse, so it never runs past the filter)
+    with warnings.catch_warnings(), contextlib.ExitStack() as on_exit:
         warnings.simplefilter("ignore", DeprecationWarning)
         v_lines = np.flatnonzero(is_v)
         v_text, v_offsets = _record_text(data, starts, ends, v_lines)
         vertices = _Background(_parse_numbers, v_text, np.float64)  # beside the checks and the faces' parse
+        on_exit.callback(vertices.join)
         coordinates = _tokens_per_line(_token_starts(v_text), v_offsets)
         if (coordinates < 3).any():
             raise InputError(path, f"line {v_lines[np.argmax(coordinates < 3)] + 1}: a vertex needs x, y and z")

@@ -96,6 +96,19 @@ inline float8 child_dist2(float3 p, __global const float8 *w)
     return w[12] >= 0.0f ? max8v(to_box, hz * hz + hr * hr) : to_box;
 }
 
+/* Push `node` (lower bound `bound`) onto the run stack[base .. sp) of one node's children, kept
+ * sorted by insertion: the smallest bound on top, popped first. */
+inline void push_sorted(int *stack, float *stack_d, int base, int *sp, int node, float bound)
+{
+    int i = (*sp)++;
+    for (; i > base && stack_d[i - 1] < bound; --i) {
+        stack[i] = stack[i - 1];
+        stack_d[i] = stack_d[i - 1];
+    }
+    stack[i] = node;
+    stack_d[i] = bound;
+}
+
 /* Squared distance from p to the nearest triangle, searching only below `best` (a squared upper
  * bound; INFINITY for none); *nearest = the leaf that holds it, when one is found below `best`.
  * Children are pushed nearest on top, so the bound tightens early. */
@@ -123,14 +136,7 @@ inline float nearest_dist2(float3 p, float best, int *nearest, __global const fl
         store8i(as_int8(w[14]), child);
         int base = sp;
         for (int c = 0; c < WIDTH; ++c) {
-            if (!(lb[c] < best)) continue;
-            int i = sp++;  /* insertion: the pushed run stays sorted, smallest bound on top */
-            for (; i > base && stack_d[i - 1] < lb[c]; --i) {
-                stack[i] = stack[i - 1];
-                stack_d[i] = stack_d[i - 1];
-            }
-            stack[i] = child[c];
-            stack_d[i] = lb[c];
+            if (lb[c] < best) push_sorted(stack, stack_d, base, &sp, child[c], lb[c]);
         }
     }
     return best;
@@ -248,13 +254,8 @@ inline int nearest_candidates(float3 p, float d, int leaf, float spread, float e
         for (int c = 0; c < WIDTH; ++c) {
             if (lb[c] > reach2) continue;
             if (sp == STACK) return -1;  /* a shell too wide to walk here: its voxels search the tree */
-            int i = sp++;  /* nearest on top: where the list overflows, it does so after few leaves */
-            for (; i > base && stack_d[i - 1] < lb[c]; --i) {
-                stack[i] = stack[i - 1];
-                stack_d[i] = stack_d[i - 1];
-            }
-            stack[i] = child[c];
-            stack_d[i] = lb[c];
+            /* nearest on top: where the list overflows, it does so after few leaves */
+            push_sorted(stack, stack_d, base, &sp, child[c], lb[c]);
         }
     }
     return n;
