@@ -44,6 +44,15 @@ def run_child(args, cwd, address_limit: int = 0, env=None):
     return done.returncode, done.stderr.strip(), int(done.stdout.split()[-1]) * 1024
 
 
+def _compile_kernels(args, cwd) -> None:
+    """Run `envbake args` once, unlimited, so that its kernels are compiled and cached. A device's
+    first run of a kernel compiles it (PoCL: LLVM, 150 MiB more resident and more address space,
+    once), which the estimates leave out (docs/limits.md): which kernels earlier tests happened to
+    compile must not decide these tests."""
+    code, err, _ = run_child(args, cwd)
+    assert code == 0, err
+
+
 # -- refusals under a real address-space limit ---------------------------------------------------
 
 def test_cubemap_over_rlimit_as_is_refused_in_one_line_and_the_size_it_names_bakes(tmp_path):
@@ -57,6 +66,7 @@ def test_cubemap_over_rlimit_as_is_refused_in_one_line_and_the_size_it_names_bak
     assert not list(tmp_path.iterdir()), "a refusal writes nothing"
     fit = int(match["fit"])
     assert 256 <= fit < 4096 and fit & (fit - 1) == 0
+    _compile_kernels(["cubemap", SUNSET, "--size", fit, "-o", "sky.ktx2", "-q"], tmp_path)
     code, err, _ = run_child(["cubemap", SUNSET, "--size", fit, "-o", "sky.ktx2", "-q"], tmp_path, limit)
     assert code == 0, f"--size {fit} was named as fitting, yet: {err}"
     assert (tmp_path / "sky.ktx2").stat().st_size > 6 * fit * fit * 8
@@ -71,6 +81,7 @@ def test_lut_over_rlimit_as_is_refused_and_the_named_size_bakes(tmp_path):
     assert 1 < fit < 8192
     assert memory.lut_estimate(LutOptions(size=fit)).total <= limit - memory.ADDRESS_SLACK
     assert memory.lut_estimate(LutOptions(size=fit + 1)).total > limit - memory.ADDRESS_SLACK  # the largest
+    _compile_kernels(["lut", "--size", fit, "--samples", "2", "-o", "lut.ktx2", "-q"], tmp_path)
     code, err, _ = run_child(["lut", "--size", fit, "--samples", "2", "-o", "lut.ktx2", "-q"], tmp_path, limit)
     assert code == 0, err
 
@@ -78,6 +89,12 @@ def test_lut_over_rlimit_as_is_refused_and_the_named_size_bakes(tmp_path):
 # -- estimates against measured peaks ------------------------------------------------------------
 
 TOLERANCE = 0.25
+
+
+def _bake_peak(args, cwd) -> tuple[int, str, int]:
+    """run_child of a bake whose kernels are compiled already (see _compile_kernels)."""
+    _compile_kernels(args, cwd)
+    return run_child(args, cwd)
 
 
 def _within(estimate: int, peak: int, what: str):
@@ -91,26 +108,26 @@ def _within(estimate: int, peak: int, what: str):
     (["--size", "512", "-o", "c.exr"], CubemapOptions(face_size=512), "exr"),
 ])
 def test_cubemap_estimate_within_25_percent_of_the_measured_peak(tmp_path, args, options, container):
-    code, err, peak = run_child(["cubemap", SUNSET, "-q", *args], tmp_path)
+    code, err, peak = _bake_peak(["cubemap", SUNSET, "-q", *args], tmp_path)
     assert code == 0, err
     _within(memory.cubemap_estimate(memory.read_header(SUNSET), options, container).total, peak, f"cubemap {args}")
 
 
 def test_prefilter_estimate_within_25_percent_of_the_measured_peak(tmp_path):
-    code, err, peak = run_child(["prefilter", SUNSET, "--size", "256", "-o", "ibl", "-q"], tmp_path)
+    code, err, peak = _bake_peak(["prefilter", SUNSET, "--size", "256", "-o", "ibl", "-q"], tmp_path)
     assert code == 0, err
     _within(memory.prefilter_estimate(memory.read_header(SUNSET), PrefilterOptions(face_size=256)).total, peak,
             "prefilter 256")
 
 
 def test_lut_estimate_within_25_percent_of_the_measured_peak(tmp_path):
-    code, err, peak = run_child(["lut", "--size", "2048", "-o", "lut.ktx2", "-q"], tmp_path)
+    code, err, peak = _bake_peak(["lut", "--size", "2048", "-o", "lut.ktx2", "-q"], tmp_path)
     assert code == 0, err
     _within(memory.lut_estimate(LutOptions(size=2048)).total, peak, "lut 2048")
 
 
 def test_sdf_estimate_within_25_percent_of_the_measured_peak(tmp_path):
-    code, err, peak = run_child(["sdf", TORUS, "--resolution", "256", "-o", "t.ktx2", "-q"], tmp_path)
+    code, err, peak = _bake_peak(["sdf", TORUS, "--resolution", "256", "-o", "t.ktx2", "-q"], tmp_path)
     assert code == 0, err
     sidecar = json.loads((tmp_path / "t.ktx2.json").read_text())
     estimate = memory.sdf_estimate(sidecar["dims"], sidecar["mesh"]["triangles"], 256).total
