@@ -50,7 +50,9 @@ WINDING_MARGIN = 0.1  # corners must clear 0.5 by this much to decide a brick or
 BYTES_PER_VOXEL = 4  # the float32 volume; the tiles' working set beside it does not grow with the grid
 CHUNK_ITEMS = 1 << 18  # work-items per launch, at most: short enough for GPU watchdogs
 TILE_VOXELS = 1 << 21  # voxels per tile (whole brick layers, at least one): its buffers, 8 MiB each
-CANDIDATES = 32      # leaves a brick lists for its voxels, at most: must match kernels/sdf.cl
+CANDIDATES = 16      # leaves a brick lists for its voxels, at most: must match kernels/sdf.cl
+SUB_VOXELS = 8       # voxels a work-item of sdf_voxel_distance searches together (a 2^3 sub-brick)
+SUBS_PER_BRICK = BRICK ** 3 // SUB_VOXELS
 
 
 @dataclass(frozen=True)
@@ -192,9 +194,10 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
         start = np.int32(tile.first_brick)
         rt.run("sdf_brick_distance", (tile.bricks,), wide, packets, origin, h, bricks, start,
                np.int32(tile.bricks), brick_dist, brick_leaf, candidate_count, candidates)
-        items = tile.bricks * BRICK ** 3
-        for offset in range(0, items, CHUNK_ITEMS):
-            rt.run("sdf_voxel_distance", (min(CHUNK_ITEMS, items - offset),), wide, packets, origin, h, dims,
+        items = tile.bricks * SUBS_PER_BRICK  # a work-item: a 2^3 sub-brick's voxels
+        chunk = CHUNK_ITEMS // SUB_VOXELS
+        for offset in range(0, items, chunk):
+            rt.run("sdf_voxel_distance", (min(chunk, items - offset),), wide, packets, origin, h, dims,
                    bricks, start, np.int32(offset), np.int32(items), np.int32(tile.z0), brick_leaf,
                    candidate_count, candidates, dist)
         slab = volume[tile.z0:tile.z1]

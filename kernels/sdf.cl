@@ -26,7 +26,10 @@
 #define WIDTH 8
 #define NODE_FIELDS 16
 #define PACKET_FIELDS 32
-#define CANDIDATES 32  /* leaves listed per brick, at most: envbake/sdf.py */
+#define CANDIDATES 16  /* leaves listed per brick, at most: envbake/sdf.py */
+#define SUB 2          /* a voxel work-item: a SUB^3 sub-brick of a brick */
+#define SUB_VOXELS (SUB * SUB * SUB)
+#define SUBS_PER_BRICK (BRICK_VOXELS / SUB_VOXELS)
 #define INV_4PI 0.0795774715459476678f
 
 /* PoCL calls clamp, fmin, fmax, fabs, select, any, atan2 and vstore8 out of line: the hot paths
@@ -283,11 +286,58 @@ __kernel void sdf_brick_distance(__global const float8 *wide, __global const flo
                                             candidates + CANDIDATES * t);
 }
 
-/* Unsigned distance of every voxel of a tile (item 0 = the first voxel of brick brick_offset, the
- * tile's first: brick_leaf and the candidate lists are the tile's;
- * dist holds the tile's z layers from z_offset). Where the brick listed its candidate leaves the
- * voxel takes the nearest of them; else it searches the tree from the exact distance to the leaf
- * nearest the brick's centre: a true upper bound, and usually within a hair of the answer. */
+/* The squared distances from the SUB_VOXELS voxels p[0 ..] of a sub-brick to the mesh, each searching
+ * only below its best[i] (upper bounds, tightened in place). The voxels walk the tree together, each
+ * stack entry carrying the mask of the voxels that can find something nearer in it (bound < best
+ * when pushed): a voxel tests exactly the nodes and leaves its own search would, so its answer is
+ * the one that search gives, while the stack, the node loads and the branches are shared. A search
+ * from near-exact bounds visits nearly the same nodes in any order, so children are pushed as they
+ * come, without branches. */
+inline void nearest_dist2_sub(const float3 *p, float *best, __global const float8 *wide,
+                              __global const float8 *packets)
+{
+    int stack[STACK], stack_m[STACK];
+    float stack_d[STACK];
+    int sp = 0;
+    stack[sp] = 0;
+    stack_m[sp] = (1 << SUB_VOXELS) - 1;
+    stack_d[sp++] = 0.0f;
+    while (sp > 0) {
+        --sp;
+        int node = stack[sp], mask = stack_m[sp];
+        if (node < 0) {
+            __global const float8 *k = packets + PACKET_FIELDS * ~node;
+            while (mask) {
+                int i = popcount((mask & -mask) - 1);  /* the lowest voxel left */
+                mask &= mask - 1;
+                float d2 = min8(packet_dist2(p[i], k));
+                best[i] = d2 < best[i] ? d2 : best[i];
+            }
+            continue;
+        }
+        __global const float8 *w = wide + NODE_FIELDS * node;
+        int8 open = (int8)(0);
+        while (mask) {
+            int i = popcount((mask & -mask) - 1);
+            mask &= mask - 1;
+            open |= (child_dist2(p[i], w) < best[i]) & (int8)(1 << i);
+        }
+        int child[WIDTH], voxels[WIDTH];
+        store8i(as_int8(w[14]), child);
+        store8i(open, voxels);
+        for (int c = 0; c < WIDTH; ++c) {
+            stack[sp] = child[c];
+            stack_m[sp] = voxels[c];
+            sp += voxels[c] != 0;
+        }
+    }
+}
+
+/* Unsigned distance of every voxel of a tile, a 2^3 sub-brick per work-item (item 0 = the first
+ * sub-brick of brick brick_offset, the tile's first: brick_leaf and the candidate lists are the
+ * tile's; dist holds the tile's z layers from z_offset). Where the brick listed its candidate leaves
+ * the voxels take the nearest of them; else they search the tree from the exact distance to the
+ * leaf nearest the brick's centre: a true upper bound, and usually within a hair of the answer. */
 __kernel void sdf_voxel_distance(__global const float8 *wide, __global const float8 *packets,
                                  float4 origin, float h, int4 dims, int4 bricks, int brick_offset,
                                  int item_offset, int tile_items, int z_offset, __global const int *brick_leaf,
@@ -296,25 +346,40 @@ __kernel void sdf_voxel_distance(__global const float8 *wide, __global const flo
 {
     int item = get_global_id(0) + item_offset;  /* launched in chunks of a tile */
     if (item >= tile_items) return;
-    int brick;
-    int4 v;
-    if (!brick_voxel(item + BRICK_VOXELS * brick_offset, dims, bricks, &brick, &v)) return;
-    int t = brick - brick_offset;
-    float3 p = voxel_centre(v, origin, h);
+    int t = item / SUBS_PER_BRICK, s = item % SUBS_PER_BRICK;
+    int b = t + brick_offset;
+    int4 corner = (int4)((b % bricks.x) * BRICK + SUB * (s % 2), ((b / bricks.x) % bricks.y) * BRICK + SUB * ((s / 2) % 2),
+                         (b / (bricks.x * bricks.y)) * BRICK + SUB * (s / 4), 0);
+    if (corner.x >= dims.x || corner.y >= dims.y || corner.z >= dims.z) return;
+    float3 p[SUB_VOXELS];
+    int out[SUB_VOXELS];
+    for (int i = 0; i < SUB_VOXELS; ++i) {
+        /* voxels past the grid's edge (partial bricks) repeat the sub-brick's first */
+        int4 v = corner + (int4)(i % 2, (i / 2) % 2, i / 4, 0);
+        bool inside = v.x < dims.x && v.y < dims.y && v.z < dims.z;
+        v = inside ? v : corner;
+        p[i] = voxel_centre(v, origin, h);
+        out[i] = inside ? ((v.z - z_offset) * dims.y + v.y) * dims.x + v.x : -1;
+    }
+    float best[SUB_VOXELS];
     int n = candidate_count[t];
-    float best;
     if (n >= 0) {
         __global const int *list = candidates + CANDIDATES * t;
-        best = INFINITY;
+        for (int i = 0; i < SUB_VOXELS; ++i) best[i] = INFINITY;
         for (int k = 0; k < n; ++k) {
-            float d2 = min8(packet_dist2(p, packets + PACKET_FIELDS * list[k]));
-            best = d2 < best ? d2 : best;
+            __global const float8 *leaf = packets + PACKET_FIELDS * list[k];
+            for (int i = 0; i < SUB_VOXELS; ++i) {
+                float d2 = min8(packet_dist2(p[i], leaf));
+                best[i] = d2 < best[i] ? d2 : best[i];
+            }
         }
     } else {
-        int leaf = brick_leaf[t];
-        best = nearest_dist2(p, min8(packet_dist2(p, packets + PACKET_FIELDS * leaf)), &leaf, wide, packets);
+        __global const float8 *leaf = packets + PACKET_FIELDS * brick_leaf[t];
+        for (int i = 0; i < SUB_VOXELS; ++i) best[i] = min8(packet_dist2(p[i], leaf));
+        nearest_dist2_sub(p, best, wide, packets);
     }
-    dist[((v.z - z_offset) * dims.y + v.y) * dims.x + v.x] = sqrt(best);
+    for (int i = 0; i < SUB_VOXELS; ++i)
+        if (out[i] >= 0) dist[out[i]] = sqrt(best[i]);
 }
 
 /* Sum of the solid angles of a leaf packet's triangles seen from p (Van Oosterom & Strackee 1983);
