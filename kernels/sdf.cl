@@ -27,6 +27,7 @@
 #define NODE_FIELDS 16
 #define PACKET_FIELDS 32
 #define CANDIDATES 16  /* leaves listed per brick, at most: envbake/sdf.py */
+#define LIST_LEAF_VOXELS 5.0f  /* bricks list candidates only where the nearest leaf is this many voxels across */
 #define SUB 2          /* a voxel work-item: a SUB^3 sub-brick of a brick */
 #define SUB_VOXELS (SUB * SUB * SUB)
 #define SUBS_PER_BRICK (BRICK_VOXELS / SUB_VOXELS)
@@ -264,6 +265,17 @@ inline int nearest_candidates(float3 p, float d, int leaf, float spread, float e
     return n;
 }
 
+/* The largest extent along x, y or z of a leaf packet's triangles. */
+inline float packet_extent(__global const float8 *k)
+{
+    float8 bx = k[0] + k[3], by = k[1] + k[4], bz = k[2] + k[5];
+    float8 cx = k[0] + k[6], cy = k[1] + k[7], cz = k[2] + k[8];
+    float8 lx = min8v(k[0], min8v(bx, cx)), ly = min8v(k[1], min8v(by, cy)), lz = min8v(k[2], min8v(bz, cz));
+    float8 ux = max8v(k[0], max8v(bx, cx)), uy = max8v(k[1], max8v(by, cy)), uz = max8v(k[2], max8v(bz, cz));
+    float ex = -min8(-ux) - min8(lx), ey = -min8(-uy) - min8(ly), ez = -min8(-uz) - min8(lz);
+    return fmax(ex, fmax(ey, ez));
+}
+
 /* Per brick b = brick_offset + work-item (the bricks of one tile): the distance from its centre, the
  * leaf that holds it, and the leaves its voxels' nearest triangles can lie in (nearest_candidates;
  * count -1: too many, each voxel searches the tree). */
@@ -282,6 +294,12 @@ __kernel void sdf_brick_distance(__global const float8 *wide, __global const flo
     brick_dist[t] = d;
     brick_leaf[t] = nearest;
     float e = 0.5f * (BRICK - 1) * h;  /* voxel centres lie within e of p along each axis */
+    /* Where leaves are small beside a brick, its list would overflow after a costly walk: its voxels
+     * search the tree (which they then do faster than they would read a full list). */
+    if (packet_extent(packets + PACKET_FIELDS * nearest) < LIST_LEAF_VOXELS * h) {
+        candidate_count[t] = -1;
+        return;
+    }
     candidate_count[t] = nearest_candidates(p, d, nearest, 1.7320508f * e, e, 0.05f * h, wide, packets,
                                             candidates + CANDIDATES * t);
 }
