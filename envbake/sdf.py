@@ -298,20 +298,22 @@ def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distan
     nx, ny, nz = dims
     beta = np.float32(beta)
 
-    def winding_at(base, spacing, shape, z_offset, index):
+    def winding_at(base, spacing, shape, z_offset, index, kernel="sdf_winding_points", per_item=1):
         """Winding numbers at the lattice points base + (x, y, z_offset + z) * spacing, for flat
-        indices into `shape` (z, y, x)."""
+        indices into `shape` (z, y, x); with sdf_winding_subbricks, at the 8 voxels of each listed
+        sub-brick (per_item = 8 values each)."""
         index = np.ascontiguousarray(index, np.int32)
         if len(index) == 0:
-            return np.empty(0, np.float32)
-        out = rt.empty(4 * len(index))
+            return np.empty((0, per_item), np.float32)
+        out = rt.empty(4 * per_item * len(index))
         device_index = rt.to_device(index)
         lattice = np.array([shape[2], shape[1], shape[0], 0], np.int32)
-        for start in range(0, len(index), CHUNK_ITEMS):
-            count = min(CHUNK_ITEMS, len(index) - start)
-            rt.run("sdf_winding_points", (count,), wide, expand, packets, beta, base, np.float32(spacing),
+        chunk = CHUNK_ITEMS // per_item
+        for start in range(0, len(index), chunk):
+            count = min(chunk, len(index) - start)
+            rt.run(kernel, (count,), wide, expand, packets, beta, base, np.float32(spacing),
                    lattice, np.int32(z_offset), np.int32(start), np.int32(len(index)), device_index, out)
-        return rt.to_host(out, (len(index),), np.float32)
+        return rt.to_host(out, (len(index), per_item), np.float32)
 
     def corners_of(cells, base, spacing, z_offset):
         """The corner lattice (cells + 1 per axis) with w summed at the corners of the `cells` set
@@ -322,7 +324,7 @@ def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distan
             needed[dz:dz + cells.shape[0], dy:dy + cells.shape[1], dx:dx + cells.shape[2]] |= cells
         w = np.full(lattice, np.nan, np.float32)
         listed = np.flatnonzero(needed)
-        w.reshape(-1)[listed] = winding_at(base, spacing, lattice, z_offset, listed)
+        w.reshape(-1)[listed] = winding_at(base, spacing, lattice, z_offset, listed)[:, 0]
         return w
 
     clear = brick_dist > np.float32((BRICK * math.sqrt(3.0) / 2.0 + 1.0) * h)
@@ -343,11 +345,15 @@ def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distan
 
     voxel_state = _expand(state, BRICK, (depth, ny, nx))
     voxel_state = np.where(voxel_state < 0, _expand(sub_state, 2, (depth, ny, nx)), voxel_state)
-    inside = voxel_state == 1
-    rest = np.flatnonzero(voxel_state < 0)
+    # The voxels neither decides sum their own winding numbers: whole sub-bricks, whose 8 voxels
+    # walk the tree together (sdf_winding_subbricks)
+    rest = np.flatnonzero(open_brick & (sub_state < 0))
     centre = origin + np.array([0.5, 0.5, 0.5, 0.0], np.float32) * h
-    inside.reshape(-1)[rest] = np.abs(winding_at(centre, h, (depth, ny, nx), tile.z0, rest)) > 0.5
-    return inside
+    summed = np.zeros((*sub, 2, 2, 2), bool)  # per sub-brick, its voxels (dz, dy, dx)
+    summed.reshape(-1, 8)[rest] = np.abs(winding_at(centre, h, sub, tile.z0 // 2, rest,
+                                                    "sdf_winding_subbricks", 8)) > 0.5
+    summed = summed.transpose(0, 3, 1, 4, 2, 5).reshape(2 * sub[0], 2 * sub[1], 2 * sub[2])
+    return np.where(voxel_state < 0, summed[:depth, :ny, :nx], voxel_state == 1)
 
 
 def _corner_vote(w):

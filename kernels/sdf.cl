@@ -418,10 +418,32 @@ inline float packet_solid_angle(float3 p, __global const float8 *k)
     return r.x + r.y;
 }
 
-/* Generalised winding number at p (Jacobson 2013), with Barill et al.'s (2018) far-field expansion
- * for every node whose expansion centre is farther than beta times its radius; a wide node's eight
- * children are tested and expanded side by side. Expansion records per wide node: e[0..2] centre,
- * e[3] radius, e[4..6] area vector, e[7] trace of M, e[8..15] M's first 8 entries row-major. */
+/* The far-field part of a wide node's children at p (Barill et al. 2018): the sum of the expansions
+ * of the children whose expansion centre is farther than beta times their radius (*far: those lanes).
+ * Expansion records per wide node: e[0..2] centre, e[3] radius, e[4..6] area vector, e[7] trace of M,
+ * e[8..15] M's first 8 entries row-major. */
+inline float far_field(float3 p, float beta2, __global const float8 *e, int8 ref, int8 *far)
+{
+    float8 rx = e[0] - (float8)(p.x), ry = e[1] - (float8)(p.y), rz = e[2] - (float8)(p.z);
+    float8 d2 = rx * rx + ry * ry + rz * rz;
+    *far = (d2 > beta2 * e[3] * e[3]) & (ref != 0);
+    if (!any(*far)) return 0.0f;
+    float8 inv2 = 1.0f / d2;
+    float8 inv3 = inv2 * sqrt(inv2);
+    /* M = (e8 e9 e10; e11 e12 e13; e14 e15 trace - e8 - e12) */
+    float8 mx = e[8] * rx + e[9] * ry + e[10] * rz;
+    float8 my = e[11] * rx + e[12] * ry + e[13] * rz;
+    float8 mz = e[14] * rx + e[15] * ry + (e[7] - e[8] - e[12]) * rz;
+    float8 rmr = rx * mx + ry * my + rz * mz;
+    float8 w = (e[4] * rx + e[5] * ry + e[6] * rz + e[7] - 3.0f * rmr * inv2) * inv3;
+    w = *far ? w : (float8)(0.0f);
+    float4 q = w.lo + w.hi;
+    float2 r = q.lo + q.hi;
+    return r.x + r.y;
+}
+
+/* Generalised winding number at p (Jacobson 2013), with the far-field expansion for every node far
+ * enough (far_field); a wide node's eight children are tested and expanded side by side. */
 inline float winding_number(float3 p, float beta2, __global const float8 *wide,
                             __global const float8 *expand, __global const float8 *packets)
 {
@@ -431,25 +453,8 @@ inline float winding_number(float3 p, float beta2, __global const float8 *wide,
     float omega = 0.0f;
     while (sp > 0) {
         int node = stack[--sp];
-        __global const float8 *e = expand + 16 * node;
-        int8 ref = as_int8(wide[NODE_FIELDS * node + 14]);
-        float8 rx = e[0] - (float8)(p.x), ry = e[1] - (float8)(p.y), rz = e[2] - (float8)(p.z);
-        float8 d2 = rx * rx + ry * ry + rz * rz;
-        int8 far = (d2 > beta2 * e[3] * e[3]) & (ref != 0);
-        if (any(far)) {
-            float8 inv2 = 1.0f / d2;
-            float8 inv3 = inv2 * sqrt(inv2);
-            /* M = (e8 e9 e10; e11 e12 e13; e14 e15 trace - e8 - e12) */
-            float8 mx = e[8] * rx + e[9] * ry + e[10] * rz;
-            float8 my = e[11] * rx + e[12] * ry + e[13] * rz;
-            float8 mz = e[14] * rx + e[15] * ry + (e[7] - e[8] - e[12]) * rz;
-            float8 rmr = rx * mx + ry * my + rz * mz;
-            float8 w = (e[4] * rx + e[5] * ry + e[6] * rz + e[7] - 3.0f * rmr * inv2) * inv3;
-            w = far ? w : (float8)(0.0f);
-            float4 q = w.lo + w.hi;
-            float2 r = q.lo + q.hi;
-            omega += r.x + r.y;
-        }
+        int8 ref = as_int8(wide[NODE_FIELDS * node + 14]), far;
+        omega += far_field(p, beta2, expand + 16 * node, ref, &far);
         int child[WIDTH], open[WIDTH];
         store8i(ref, child);
         store8i(~far & (ref != 0), open);
@@ -462,6 +467,47 @@ inline float winding_number(float3 p, float beta2, __global const float8 *wide,
         }
     }
     return omega * INV_4PI;
+}
+
+/* winding_number at the SUB_VOXELS points p[0 ..] of a sub-brick, walking the tree together: each
+ * stack entry carries the mask of the points that open the node, so each point adds the same terms
+ * in the same order as its own walk would. */
+inline void winding_numbers_sub(const float3 *p, float *omega, float beta2, __global const float8 *wide,
+                                __global const float8 *expand, __global const float8 *packets)
+{
+    int stack[STACK], stack_m[STACK];
+    int sp = 0;
+    stack[sp] = 0;
+    stack_m[sp++] = (1 << SUB_VOXELS) - 1;
+    for (int i = 0; i < SUB_VOXELS; ++i) omega[i] = 0.0f;
+    while (sp > 0) {
+        --sp;
+        int node = stack[sp], mask = stack_m[sp];
+        int8 ref = as_int8(wide[NODE_FIELDS * node + 14]), far, opened = (int8)(0);
+        while (mask) {
+            int i = popcount((mask & -mask) - 1);  /* the lowest point left */
+            mask &= mask - 1;
+            omega[i] += far_field(p[i], beta2, expand + 16 * node, ref, &far);
+            opened |= (~far & (ref != 0)) & (int8)(1 << i);
+        }
+        int child[WIDTH], points[WIDTH];
+        store8i(ref, child);
+        store8i(opened, points);
+        for (int c = 0; c < WIDTH; ++c) {
+            if (!points[c]) continue;
+            if (child[c] < 0) {
+                __global const float8 *k = packets + PACKET_FIELDS * ~child[c];
+                for (int m = points[c]; m; m &= m - 1) {
+                    int i = popcount((m & -m) - 1);
+                    omega[i] += packet_solid_angle(p[i], k);
+                }
+            } else {
+                stack[sp] = child[c];
+                stack_m[sp++] = points[c];
+            }
+        }
+    }
+    for (int i = 0; i < SUB_VOXELS; ++i) omega[i] *= INV_4PI;
 }
 
 /* Winding numbers at listed points of a lattice: point index[i] (x fastest over `dims`, z counted
@@ -581,4 +627,26 @@ __kernel void sdf_parity(__global const float4 *tris, __global const float4 *box
                 bits[base + i * stride[2]] ^= above;
         carry[row] = above ^ passed;
     }
+}
+
+/* Winding numbers at the voxel centres of listed 2^3 sub-bricks of a tile: sub-brick index[i]
+ * (x fastest over `subs`, the tile's sub-brick lattice, z counted from z_offset sub-bricks) has its
+ * voxel (dx, dy, dz) at base + (2 sub + (dx, dy, dz)) * h; winding[8 i + dx + 2 dy + 4 dz]. Voxels
+ * past the grid's edge are summed all the same (the host drops them). */
+__kernel void sdf_winding_subbricks(__global const float8 *wide, __global const float8 *expand,
+                                    __global const float8 *packets, float beta, float4 base, float h,
+                                    int4 subs, int z_offset, int item_offset, int count,
+                                    __global const int *index, __global float *winding)
+{
+    int i = get_global_id(0) + item_offset;
+    if (i >= count) return;
+    int j = index[i];
+    float3 corner = base.xyz + (float3)((float)(j % subs.x), (float)((j / subs.x) % subs.y),
+                                        (float)(j / (subs.x * subs.y) + z_offset)) * (SUB * h);
+    float3 p[SUB_VOXELS];
+    for (int k = 0; k < SUB_VOXELS; ++k)
+        p[k] = corner + (float3)((float)(k % 2), (float)((k / 2) % 2), (float)(k / 4)) * h;
+    float omega[SUB_VOXELS];
+    winding_numbers_sub(p, omega, beta * beta, wide, expand, packets);
+    for (int k = 0; k < SUB_VOXELS; ++k) winding[SUB_VOXELS * i + k] = omega[k];
 }

@@ -126,8 +126,11 @@ CASES = [
     case("lut-beckmann-schlick-multiscatter", "lut --size 8 --ndf beckmann --geometry schlick --multiscatter "
          "--format rg32f -o {out}", "brdf_lut"),
     case("sdf-winding", "sdf {in}/ball.obj --resolution 8 --format r32f -o {out}",
-         "bvh_morton bvh_radix_tree bvh_lanes sdf_brick_distance sdf_voxel_distance sdf_winding_points"),
-    case("sdf-parity", "sdf {in}/ball.obj --resolution 8 --format r32f --sign parity -o {out}",
+         "bvh_morton bvh_radix_tree bvh_lanes sdf_brick_distance sdf_voxel_distance sdf_winding_points "
+         "sdf_winding_subbricks"),
+    # the ball's leaves are small beside its bricks, whose voxels search the tree; the box's are
+    # large, and its bricks list candidate leaves: each path of sdf_voxel_distance runs
+    case("sdf-parity", "sdf {in}/box.obj --resolution 10 --format r32f --sign parity -o {out}",
          "bvh_morton bvh_radix_tree bvh_lanes sdf_brick_distance sdf_voxel_distance sdf_parity"),
     # Optimised, Oclgrind 21.10's LLVM turns radical_inverse's bit swaps into llvm.bitreverse.i32,
     # which its interpreter does not implement ("Undefined external function"); GPU compilers do.
@@ -179,7 +182,7 @@ def _run(args, env, check_clean=False):
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory, oclgrind_env):
-    """A 64 x 32 equirect with a sun (for the sun list), a closed 80-triangle ball, and an IBL folder,
+    """A 64 x 32 equirect with a sun (for the sun list), a closed 80-triangle ball, a box, and an IBL folder,
     LUT and SDF baked on the default device for the preview cases."""
     import OpenImageIO as oiio
     import trimesh
@@ -196,6 +199,7 @@ def inputs(tmp_path_factory, oclgrind_env):
     out.close()
     ball = trimesh.creation.icosphere(subdivisions=1)
     ball.export(folder / "ball.obj")
+    trimesh.creation.box().export(folder / "box.obj")
     env = dict(oclgrind_env)
     for args in (f"prefilter {folder}/sky.exr --size 8 -o {folder}/ibl", f"lut --size 16 -o {folder}/lut.ktx2",
                  f"sdf {folder}/ball.obj --resolution 8 -o {folder}/ball.ktx2"):
