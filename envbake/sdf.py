@@ -192,7 +192,8 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
     for bz in reversed(range(0, int(bricks[2]), layers)):
         tile = _Tile(bz, min(layers, int(bricks[2]) - bz), layer, nz)
         start = np.int32(tile.first_brick)
-        rt.run("sdf_brick_distance", (tile.bricks,), wide, packets, origin, h, bricks, start,
+        groups = -(-int(bricks[0]) // 2) * -(-int(bricks[1]) // 2) * -(-tile.layers // 2)  # 2^3 bricks each
+        rt.run("sdf_brick_distance", (groups,), wide, packets, origin, h, bricks, start,
                np.int32(tile.bricks), brick_dist, brick_leaf, candidate_count, candidates)
         items = tile.bricks * SUBS_PER_BRICK  # a work-item: a 2^3 sub-brick's voxels
         chunk = CHUNK_ITEMS // SUB_VOXELS

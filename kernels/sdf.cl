@@ -31,6 +31,7 @@
 #define SUB 2          /* a voxel work-item: a SUB^3 sub-brick of a brick */
 #define SUB_VOXELS (SUB * SUB * SUB)
 #define SUBS_PER_BRICK (BRICK_VOXELS / SUB_VOXELS)
+#define GROUP 8        /* bricks a work-item of sdf_brick_distance walks for together (2^3) */
 #define INV_4PI 0.0795774715459476678f
 
 /* PoCL calls clamp, fmin, fmax, fabs, select, any, atan2 and vstore8 out of line: the hot paths
@@ -100,50 +101,85 @@ inline float8 child_dist2(float3 p, __global const float8 *w)
     return w[12] >= 0.0f ? max8v(to_box, hz * hz + hr * hr) : to_box;
 }
 
-/* Push `node` (lower bound `bound`) onto the run stack[base .. sp) of one node's children, kept
- * sorted by insertion: the smallest bound on top, popped first. */
-inline void push_sorted(int *stack, float *stack_d, int base, int *sp, int node, float bound)
+/* Push `node` (lower bound `bound`, point mask `mask`) onto the run stack[base .. sp) of one node's
+ * children, kept sorted by insertion: the smallest bound on top, popped first. */
+inline void push_sorted(int *stack, int *stack_m, float *stack_d, int base, int *sp, int node, int mask,
+                        float bound)
 {
     int i = (*sp)++;
     for (; i > base && stack_d[i - 1] < bound; --i) {
         stack[i] = stack[i - 1];
+        stack_m[i] = stack_m[i - 1];
         stack_d[i] = stack_d[i - 1];
     }
     stack[i] = node;
+    stack_m[i] = mask;
     stack_d[i] = bound;
 }
 
-/* Squared distance from p to the nearest triangle, searching only below `best` (a squared upper
- * bound; INFINITY for none); *nearest = the leaf that holds it, when one is found below `best`.
- * Children are pushed nearest on top, so the bound tightens early. */
-inline float nearest_dist2(float3 p, float best, int *nearest, __global const float8 *wide,
-                           __global const float8 *packets)
+/* The squared distances from the points p[i] of `points` (a bit mask; at most 8 points: a sub-brick's
+ * voxels or a group's brick centres) to the mesh, each searching only below its best[i] (an upper
+ * bound, or INFINITY; tightened in place); nearest[i] = the leaf that holds it, where one is found
+ * below the starting best[i]. The points walk the tree together, each stack entry carrying the mask
+ * of the points whose bound the node was below when pushed: a point tests every node and leaf its
+ * own search would, so it finds the same nearest triangle, while the stack, the node loads and the
+ * branches are shared. `ordered` (searches from INFINITY): children are pushed nearest on top
+ * (their least bound over the points), so the bounds tighten early. Else (near-exact bounds, which
+ * visit nearly the same nodes in any order) they are pushed as they come, without branches: 20 %
+ * faster there. */
+inline void nearest_dist2_points(const float3 *p, int points, float *best, int *nearest, bool ordered,
+                                 __global const float8 *wide, __global const float8 *packets)
 {
-    int stack[STACK];
+    int stack[STACK], stack_m[STACK];
     float stack_d[STACK];
     int sp = 0;
     stack[sp] = 0;
+    stack_m[sp] = points;
     stack_d[sp++] = 0.0f;
     while (sp > 0) {
         --sp;
-        if (stack_d[sp] >= best) continue;
-        int node = stack[sp];
+        int node = stack[sp], mask = stack_m[sp];
+        if (ordered) {
+            float worst = 0.0f;
+            for (int m = mask; m; m &= m - 1) worst = fmax(worst, best[popcount((m & -m) - 1)]);
+            if (stack_d[sp] >= worst) continue;  /* no point of the entry can find anything nearer there */
+        }
         if (node < 0) {
-            float d2 = min8(packet_dist2(p, packets + PACKET_FIELDS * ~node));
-            if (d2 < best) { best = d2; *nearest = ~node; }
+            __global const float8 *k = packets + PACKET_FIELDS * ~node;
+            for (; mask; mask &= mask - 1) {
+                int i = popcount((mask & -mask) - 1);  /* the lowest point left */
+                float d2 = min8(packet_dist2(p[i], k));
+                bool nearer = d2 < best[i];  /* selects, not a branch: a CPU mispredicts it */
+                if (ordered) nearest[i] = nearer ? ~node : nearest[i];
+                best[i] = nearer ? d2 : best[i];
+            }
             continue;
         }
         __global const float8 *w = wide + NODE_FIELDS * node;
+        int8 open = (int8)(0);
+        float8 lower = (float8)(INFINITY);
+        for (; mask; mask &= mask - 1) {
+            int i = popcount((mask & -mask) - 1);
+            float8 lb = child_dist2(p[i], w);
+            open |= (lb < best[i]) & (int8)(1 << i);
+            if (ordered) lower = min8v(lower, lb);
+        }
         float lb[WIDTH];
-        int child[WIDTH];
-        store8f(child_dist2(p, w), lb);
+        int child[WIDTH], entered[WIDTH];
+        store8f(lower, lb);
         store8i(as_int8(w[14]), child);
+        store8i(open, entered);
         int base = sp;
         for (int c = 0; c < WIDTH; ++c) {
-            if (lb[c] < best) push_sorted(stack, stack_d, base, &sp, child[c], lb[c]);
+            if (ordered) {
+                if (entered[c]) push_sorted(stack, stack_m, stack_d, base, &sp, child[c], entered[c], lb[c]);
+            } else {
+                stack[sp] = child[c];
+                stack_m[sp] = entered[c];
+                sp += entered[c] != 0;
+            }
         }
     }
-    return best;
 }
 
 /* Voxel of brick-ordered work-item `gid`; false past the grid's edge (partial bricks). */
@@ -199,8 +235,9 @@ inline void unit8(float8 d2, float8 *ox, float8 *oy, float8 *oz)
     *ox *= inv; *oy *= inv; *oz *= inv;
 }
 
-/* The leaf packets that can hold the nearest triangle of a voxel within `spread` of p (per axis at
- * most e), into list[0 .. CANDIDATES-1]; returns how many, or -1 where more than CANDIDATES.
+/* For each brick i of a group (bit i of `walk`): the leaf packets that can hold the nearest triangle
+ * of a voxel within `spread` of its centre p = p[i] (per axis at most e), into its list
+ * (list + CANDIDATES * slot[i]), and how many into n[i], or -1 where more than CANDIDATES.
  * d = the distance from p to the mesh, reached at `leaf`. A voxel v has d(v) <= d + |v - p|, so its
  * nearest triangle lies within d + 2 spread of p: those leaves (ancestors pruned by their bounds)
  * are the first cut. Away from the surface (d > 2 spread) a second: distance to a triangle is
@@ -208,61 +245,78 @@ inline void unit8(float8 d2, float8 *ox, float8 *oy, float8 *oz)
  *   d(v, t) >= d(p, t) + g_t . (v - p)   and   d(v, near) <= d + g_near . (v - p) + spread^2 / (2 (d - spread))
  * for the nearest triangle `near`; a triangle t with d(p, t) - d > sum |g_t - g_near| e + spread^2 /
  * (2 (d - spread)) is farther than `near` from every voxel. That leaves one or a few leaves where a
- * shell of width 2 spread around p would hold hundreds. `slack` covers float32 rounding. */
-inline int nearest_candidates(float3 p, float d, int leaf, float spread, float e, float slack,
-                              __global const float8 *wide, __global const float8 *packets, __global int *list)
+ * shell of width 2 spread around p would hold hundreds. `slack` covers float32 rounding.
+ * The group's bricks walk the tree together, each stack entry with the mask of the bricks whose
+ * reach it is in (the set each lists is the one its own walk would find, in another order). */
+inline void nearest_candidates(const float3 *p, const float *d, const int *leaf, int walk, float spread,
+                               float e, float slack, __global const float8 *wide,
+                               __global const float8 *packets, __global int *list, const int *slot, int *n)
 {
-    float reach = d + 2.0f * spread + slack;
-    float reach2 = reach * reach;
-    bool far = d > 2.0f * spread;
-    float3 g_near = (float3)(0.0f);
-    if (far) {
+    float reach2[GROUP], curve[GROUP];
+    float3 g_near[GROUP];
+    for (int i = 0; i < GROUP; ++i) {
+        float reach = d[i] + 2.0f * spread + slack;
+        reach2[i] = reach * reach;
+        n[i] = 0;
+        g_near[i] = (float3)(0.0f);
+        curve[i] = -1.0f;  /* < 0: near the surface, no tilt test */
+        if (!(walk >> i & 1) || !(d[i] > 2.0f * spread)) continue;
+        curve[i] = spread * spread / (2.0f * (d[i] - spread));
         float8 ox, oy, oz;
-        float8 d2 = packet_offset(p, packets + PACKET_FIELDS * leaf, &ox, &oy, &oz);
+        float8 d2 = packet_offset(p[i], packets + PACKET_FIELDS * leaf[i], &ox, &oy, &oz);
         unit8(d2, &ox, &oy, &oz);
         float m = min8(d2);
         float gx[WIDTH], gy[WIDTH], gz[WIDTH], dd[WIDTH];
         store8f(ox, gx); store8f(oy, gy); store8f(oz, gz); store8f(d2, dd);
         for (int c = 0; c < WIDTH; ++c)
-            if (dd[c] == m) { g_near = (float3)(gx[c], gy[c], gz[c]); break; }
+            if (dd[c] == m) { g_near[i] = (float3)(gx[c], gy[c], gz[c]); break; }
     }
-    float curve = far ? spread * spread / (2.0f * (d - spread)) : 0.0f;
-    int stack[STACK];
-    float stack_d[STACK];
-    int sp = 0, n = 0;
+    int stack[STACK], stack_m[STACK];
+    int sp = 0;
     stack[sp] = 0;
-    stack_d[sp++] = 0.0f;
+    stack_m[sp++] = walk;
     while (sp > 0) {
-        int node = stack[--sp];
+        --sp;
+        int node = stack[sp], mask = stack_m[sp] & walk;  /* bricks whose list overflowed are done */
         if (node < 0) {
             __global const float8 *k = packets + PACKET_FIELDS * ~node;
-            float8 ox, oy, oz;
-            float8 d2 = packet_offset(p, k, &ox, &oy, &oz);
-            int8 near = d2 <= reach2;
-            if (far) {
-                unit8(d2, &ox, &oy, &oz);
-                float8 tilt = (abs8(ox - g_near.x) + abs8(oy - g_near.y) + abs8(oz - g_near.z)) * e;
-                near &= sqrt(d2) - d <= tilt + curve + slack;
+            for (; mask; mask &= mask - 1) {
+                int i = popcount((mask & -mask) - 1);
+                float8 ox, oy, oz;
+                float8 d2 = packet_offset(p[i], k, &ox, &oy, &oz);
+                int8 near = d2 <= reach2[i];
+                if (curve[i] >= 0.0f) {
+                    unit8(d2, &ox, &oy, &oz);
+                    float3 g = g_near[i];
+                    float8 tilt = (abs8(ox - g.x) + abs8(oy - g.y) + abs8(oz - g.z)) * e;
+                    near &= sqrt(d2) - d[i] <= tilt + curve[i] + slack;
+                }
+                if (!any(near)) continue;
+                if (n[i] == CANDIDATES) { n[i] = -1; walk &= ~(1 << i); continue; }
+                list[CANDIDATES * slot[i] + n[i]++] = ~node;
             }
-            if (!any(near)) continue;
-            if (n == CANDIDATES) return -1;
-            list[n++] = ~node;
             continue;
         }
         __global const float8 *w = wide + NODE_FIELDS * node;
-        float lb[WIDTH];
-        int child[WIDTH];
-        store8f(child_dist2(p, w), lb);
+        int8 open = (int8)(0);
+        for (; mask; mask &= mask - 1) {
+            int i = popcount((mask & -mask) - 1);
+            open |= (child_dist2(p[i], w) <= reach2[i]) & (int8)(1 << i);
+        }
+        int child[WIDTH], bricks[WIDTH];
         store8i(as_int8(w[14]), child);
-        int base = sp;
+        store8i(open, bricks);
         for (int c = 0; c < WIDTH; ++c) {
-            if (lb[c] > reach2) continue;
-            if (sp == STACK) return -1;  /* a shell too wide to walk here: its voxels search the tree */
-            /* nearest on top: where the list overflows, it does so after few leaves */
-            push_sorted(stack, stack_d, base, &sp, child[c], lb[c]);
+            if (!bricks[c]) continue;
+            if (sp == STACK) {  /* a shell too wide to walk here: these bricks' voxels search the tree */
+                for (int m = bricks[c] & walk; m; m &= m - 1) n[popcount((m & -m) - 1)] = -1;
+                walk &= ~bricks[c];
+                continue;
+            }
+            stack[sp] = child[c];
+            stack_m[sp++] = bricks[c];
         }
     }
-    return n;
 }
 
 /* The largest extent along x, y or z of a leaf packet's triangles. */
@@ -276,79 +330,49 @@ inline float packet_extent(__global const float8 *k)
     return fmax(ex, fmax(ey, ez));
 }
 
-/* Per brick b = brick_offset + work-item (the bricks of one tile): the distance from its centre, the
- * leaf that holds it, and the leaves its voxels' nearest triangles can lie in (nearest_candidates;
- * count -1: too many, each voxel searches the tree). */
+/* Per group of 2^3 bricks of one tile (work-item g; bricks b = brick_offset + t, t counted over the
+ * tile's bricks, x fastest): the distance from each brick's centre, the leaf that holds it, and the
+ * leaves its voxels' nearest triangles can lie in (nearest_candidates; count -1: too many, each
+ * voxel searches the tree). */
 __kernel void sdf_brick_distance(__global const float8 *wide, __global const float8 *packets,
                                  float4 origin, float h, int4 bricks, int brick_offset, int tile_bricks,
                                  __global float *brick_dist, __global int *brick_leaf,
                                  __global int *candidate_count, __global int *candidates)
 {
-    int t = get_global_id(0);
-    if (t >= tile_bricks) return;
-    int b = t + brick_offset;
-    int4 c = (int4)(b % bricks.x, (b / bricks.x) % bricks.y, b / (bricks.x * bricks.y), 0);
-    float3 p = origin.xyz + (convert_float3(c.xyz) + 0.5f) * (BRICK * h);
-    int nearest = 0;
-    float d = sqrt(nearest_dist2(p, INFINITY, &nearest, wide, packets));
-    brick_dist[t] = d;
-    brick_leaf[t] = nearest;
+    int layer = bricks.x * bricks.y, layers = tile_bricks / layer;
+    int gx = (bricks.x + 1) / 2, gy = (bricks.y + 1) / 2, g = get_global_id(0);
+    if (g >= gx * gy * ((layers + 1) / 2)) return;
+    int4 first = (int4)(2 * (g % gx), 2 * ((g / gx) % gy), 2 * (g / (gx * gy)), 0);  /* tile-local */
+    float3 p[GROUP];
+    float d[GROUP];
+    int leaf[GROUP], slot[GROUP], n[GROUP], walk = 0, bricks_in = 0;
     float e = 0.5f * (BRICK - 1) * h;  /* voxel centres lie within e of p along each axis */
-    /* Where leaves are small beside a brick, its list would overflow after a costly walk: its voxels
-     * search the tree (which they then do faster than they would read a full list). */
-    if (packet_extent(packets + PACKET_FIELDS * nearest) < LIST_LEAF_VOXELS * h) {
-        candidate_count[t] = -1;
-        return;
+    for (int i = 0; i < GROUP; ++i) {
+        int4 c = first + (int4)(i % 2, (i / 2) % 2, i / 4, 0);
+        slot[i] = -1;
+        d[i] = 0.0f;
+        leaf[i] = 0;
+        p[i] = (float3)(0.0f);
+        if (c.x >= bricks.x || c.y >= bricks.y || c.z >= layers) continue;
+        slot[i] = (c.z * bricks.y + c.y) * bricks.x + c.x;
+        c.z += brick_offset / layer;
+        p[i] = origin.xyz + (convert_float3(c.xyz) + 0.5f) * (BRICK * h);
+        d[i] = INFINITY;
+        bricks_in |= 1 << i;
     }
-    candidate_count[t] = nearest_candidates(p, d, nearest, 1.7320508f * e, e, 0.05f * h, wide, packets,
-                                            candidates + CANDIDATES * t);
-}
-
-/* The squared distances from the SUB_VOXELS voxels p[0 ..] of a sub-brick to the mesh, each searching
- * only below its best[i] (upper bounds, tightened in place). The voxels walk the tree together, each
- * stack entry carrying the mask of the voxels that can find something nearer in it (bound < best
- * when pushed): a voxel tests exactly the nodes and leaves its own search would, so its answer is
- * the one that search gives, while the stack, the node loads and the branches are shared. A search
- * from near-exact bounds visits nearly the same nodes in any order, so children are pushed as they
- * come, without branches. */
-inline void nearest_dist2_sub(const float3 *p, float *best, __global const float8 *wide,
-                              __global const float8 *packets)
-{
-    int stack[STACK], stack_m[STACK];
-    float stack_d[STACK];
-    int sp = 0;
-    stack[sp] = 0;
-    stack_m[sp] = (1 << SUB_VOXELS) - 1;
-    stack_d[sp++] = 0.0f;
-    while (sp > 0) {
-        --sp;
-        int node = stack[sp], mask = stack_m[sp];
-        if (node < 0) {
-            __global const float8 *k = packets + PACKET_FIELDS * ~node;
-            while (mask) {
-                int i = popcount((mask & -mask) - 1);  /* the lowest voxel left */
-                mask &= mask - 1;
-                float d2 = min8(packet_dist2(p[i], k));
-                best[i] = d2 < best[i] ? d2 : best[i];
-            }
-            continue;
-        }
-        __global const float8 *w = wide + NODE_FIELDS * node;
-        int8 open = (int8)(0);
-        while (mask) {
-            int i = popcount((mask & -mask) - 1);
-            mask &= mask - 1;
-            open |= (child_dist2(p[i], w) < best[i]) & (int8)(1 << i);
-        }
-        int child[WIDTH], voxels[WIDTH];
-        store8i(as_int8(w[14]), child);
-        store8i(open, voxels);
-        for (int c = 0; c < WIDTH; ++c) {
-            stack[sp] = child[c];
-            stack_m[sp] = voxels[c];
-            sp += voxels[c] != 0;
-        }
+    nearest_dist2_points(p, bricks_in, d, leaf, true, wide, packets);
+    for (int i = 0; i < GROUP; ++i) {
+        if (slot[i] < 0) continue;
+        d[i] = sqrt(d[i]);
+        brick_dist[slot[i]] = d[i];
+        brick_leaf[slot[i]] = leaf[i];
+        /* Where leaves are small beside a brick, its list would overflow after a costly walk: its
+         * voxels search the tree (which they then do faster than they would read a full list). */
+        if (packet_extent(packets + PACKET_FIELDS * leaf[i]) >= LIST_LEAF_VOXELS * h) walk |= 1 << i;
     }
+    nearest_candidates(p, d, leaf, walk, 1.7320508f * e, e, 0.05f * h, wide, packets, candidates, slot, n);
+    for (int i = 0; i < GROUP; ++i)
+        if (slot[i] >= 0) candidate_count[slot[i]] = walk >> i & 1 ? n[i] : -1;
 }
 
 /* Unsigned distance of every voxel of a tile, a 2^3 sub-brick per work-item (item 0 = the first
@@ -393,8 +417,9 @@ __kernel void sdf_voxel_distance(__global const float8 *wide, __global const flo
         }
     } else {
         __global const float8 *leaf = packets + PACKET_FIELDS * brick_leaf[t];
+        int nearest[SUB_VOXELS];
         for (int i = 0; i < SUB_VOXELS; ++i) best[i] = min8(packet_dist2(p[i], leaf));
-        nearest_dist2_sub(p, best, wide, packets);
+        nearest_dist2_points(p, (1 << SUB_VOXELS) - 1, best, nearest, false, wide, packets);
     }
     for (int i = 0; i < SUB_VOXELS; ++i)
         if (out[i] >= 0) dist[out[i]] = sqrt(best[i]);
