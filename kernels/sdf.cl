@@ -407,14 +407,13 @@ __kernel void sdf_voxel_distance(__global const float8 *wide, __global const flo
     int n = candidate_count[t];
     if (n >= 0) {
         __global const int *list = candidates + CANDIDATES * t;
-        for (int i = 0; i < SUB_VOXELS; ++i) best[i] = INFINITY;
+        float8 lanes[SUB_VOXELS];  /* per voxel, the nearest so far lane by lane: one min8 at the end */
+        for (int i = 0; i < SUB_VOXELS; ++i) lanes[i] = (float8)(INFINITY);
         for (int k = 0; k < n; ++k) {
             __global const float8 *leaf = packets + PACKET_FIELDS * list[k];
-            for (int i = 0; i < SUB_VOXELS; ++i) {
-                float d2 = min8(packet_dist2(p[i], leaf));
-                best[i] = d2 < best[i] ? d2 : best[i];
-            }
+            for (int i = 0; i < SUB_VOXELS; ++i) lanes[i] = min8v(lanes[i], packet_dist2(p[i], leaf));
         }
+        for (int i = 0; i < SUB_VOXELS; ++i) best[i] = min8(lanes[i]);
     } else {
         __global const float8 *leaf = packets + PACKET_FIELDS * brick_leaf[t];
         int nearest[SUB_VOXELS];
