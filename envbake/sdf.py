@@ -299,22 +299,33 @@ def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distan
     nx, ny, nz = dims
     beta = np.float32(beta)
 
-    def winding_at(base, spacing, shape, z_offset, index, kernel="sdf_winding_points", per_item=1):
-        """Winding numbers at the lattice points base + (x, y, z_offset + z) * spacing, for flat
-        indices into `shape` (z, y, x); with sdf_winding_subbricks, at the 8 voxels of each listed
-        sub-brick (per_item = 8 values each)."""
-        index = np.ascontiguousarray(index, np.int32)
-        if len(index) == 0:
-            return np.empty((0, per_item), np.float32)
-        out = rt.empty(4 * per_item * len(index))
-        device_index = rt.to_device(index)
-        lattice = np.array([shape[2], shape[1], shape[0], 0], np.int32)
-        chunk = CHUNK_ITEMS // per_item
-        for start in range(0, len(index), chunk):
-            count = min(chunk, len(index) - start)
-            rt.run(kernel, (count,), wide, expand, packets, beta, base, np.float32(spacing),
-                   lattice, np.int32(z_offset), np.int32(start), np.int32(len(index)), device_index, out)
-        return rt.to_host(out, (len(index), per_item), np.float32)
+    def winding_at(base, spacing, needed, z_offset):
+        """Winding numbers at the lattice points base + (x, y, z_offset + z) * spacing where `needed`
+        (z, y, x) is set (NaN elsewhere), summed by the 2^3 blocks of points that hold any
+        (sdf_winding_blocks: a block's points walk the tree together)."""
+        blocks = tuple(-(-n // 2) for n in needed.shape)
+        padded = np.zeros(tuple(2 * n for n in blocks), bool)
+        padded[:needed.shape[0], :needed.shape[1], :needed.shape[2]] = needed
+        # per block, its points (dz, dy, dx) as bits dx + 2 dy + 4 dz
+        points = padded.reshape(blocks[0], 2, blocks[1], 2, blocks[2], 2).transpose(0, 2, 4, 1, 3, 5)
+        bits = np.packbits(points.reshape(-1, 8), axis=1, bitorder="little").reshape(-1)
+        index = np.flatnonzero(bits).astype(np.int32)
+        w = np.full((len(index), 8), np.nan, np.float32)
+        if len(index):
+            out = rt.to_device(w, writable=True)
+            device_index, device_mask = rt.to_device(index), rt.to_device(bits[index])
+            lattice = np.array([blocks[2], blocks[1], blocks[0], 0], np.int32)
+            chunk = CHUNK_ITEMS // 8
+            for start in range(0, len(index), chunk):
+                count = min(chunk, len(index) - start)
+                rt.run("sdf_winding_blocks", (count,), wide, expand, packets, beta, base, np.float32(spacing),
+                       lattice, np.int32(z_offset), np.int32(start), np.int32(len(index)), device_index,
+                       device_mask, out)
+            rt.to_host(out, out=w)
+        full = np.full((*blocks, 8), np.nan, np.float32)
+        full.reshape(-1, 8)[index] = w
+        full = full.reshape(*blocks, 2, 2, 2).transpose(0, 3, 1, 4, 2, 5).reshape(padded.shape)
+        return full[:needed.shape[0], :needed.shape[1], :needed.shape[2]]
 
     def corners_of(cells, base, spacing, z_offset):
         """The corner lattice (cells + 1 per axis) with w summed at the corners of the `cells` set
@@ -323,10 +334,7 @@ def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distan
         needed = np.zeros(lattice, bool)
         for dz, dy, dx in np.ndindex(2, 2, 2):
             needed[dz:dz + cells.shape[0], dy:dy + cells.shape[1], dx:dx + cells.shape[2]] |= cells
-        w = np.full(lattice, np.nan, np.float32)
-        listed = np.flatnonzero(needed)
-        w.reshape(-1)[listed] = winding_at(base, spacing, lattice, z_offset, listed)[:, 0]
-        return w
+        return winding_at(base, spacing, needed, z_offset)
 
     clear = brick_dist > np.float32((BRICK * math.sqrt(3.0) / 2.0 + 1.0) * h)
     coarse = corners_of(clear, origin, BRICK * h, tile.bz)
@@ -346,15 +354,11 @@ def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distan
 
     voxel_state = _expand(state, BRICK, (depth, ny, nx))
     voxel_state = np.where(voxel_state < 0, _expand(sub_state, 2, (depth, ny, nx)), voxel_state)
-    # The voxels neither decides sum their own winding numbers: whole sub-bricks, whose 8 voxels
-    # walk the tree together (sdf_winding_subbricks)
-    rest = np.flatnonzero(open_brick & (sub_state < 0))
+    # the voxels neither decides sum their own winding numbers
+    rest = voxel_state < 0
     centre = origin + np.array([0.5, 0.5, 0.5, 0.0], np.float32) * h
-    summed = np.zeros((*sub, 2, 2, 2), bool)  # per sub-brick, its voxels (dz, dy, dx)
-    summed.reshape(-1, 8)[rest] = np.abs(winding_at(centre, h, sub, tile.z0 // 2, rest,
-                                                    "sdf_winding_subbricks", 8)) > 0.5
-    summed = summed.transpose(0, 3, 1, 4, 2, 5).reshape(2 * sub[0], 2 * sub[1], 2 * sub[2])
-    return np.where(voxel_state < 0, summed[:depth, :ny, :nx], voxel_state == 1)
+    own = winding_at(centre, h, rest, tile.z0)
+    return np.where(rest, np.abs(own) > 0.5, voxel_state == 1)
 
 
 def _corner_vote(w):

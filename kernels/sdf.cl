@@ -466,43 +466,19 @@ inline float far_field(float3 p, float beta2, __global const float8 *e, int8 ref
     return r.x + r.y;
 }
 
-/* Generalised winding number at p (Jacobson 2013), with the far-field expansion for every node far
- * enough (far_field); a wide node's eight children are tested and expanded side by side. */
-inline float winding_number(float3 p, float beta2, __global const float8 *wide,
-                            __global const float8 *expand, __global const float8 *packets)
-{
-    int stack[STACK];
-    int sp = 0;
-    stack[sp++] = 0;
-    float omega = 0.0f;
-    while (sp > 0) {
-        int node = stack[--sp];
-        int8 ref = as_int8(wide[NODE_FIELDS * node + 14]), far;
-        omega += far_field(p, beta2, expand + 16 * node, ref, &far);
-        int child[WIDTH], open[WIDTH];
-        store8i(ref, child);
-        store8i(~far & (ref != 0), open);
-        for (int c = 0; c < WIDTH; ++c) {
-            if (!open[c]) continue;
-            if (child[c] < 0)
-                omega += packet_solid_angle(p, packets + PACKET_FIELDS * ~child[c]);
-            else
-                stack[sp++] = child[c];
-        }
-    }
-    return omega * INV_4PI;
-}
-
-/* winding_number at the SUB_VOXELS points p[0 ..] of a sub-brick, walking the tree together: each
- * stack entry carries the mask of the points that open the node, so each point adds the same terms
- * in the same order as its own walk would. */
-inline void winding_numbers_sub(const float3 *p, float *omega, float beta2, __global const float8 *wide,
-                                __global const float8 *expand, __global const float8 *packets)
+/* Generalised winding numbers (Jacobson 2013) at the points p[i] of `points` (a bit mask, at most 8),
+ * with the far-field expansion for every node far enough (far_field); a wide node's eight children
+ * are tested and expanded side by side. The points walk the tree together, each stack entry with the
+ * mask of the points that open the node: each adds the same terms in the same order as a walk of its
+ * own would. */
+inline void winding_numbers_points(const float3 *p, int points, float *omega, float beta2,
+                                   __global const float8 *wide, __global const float8 *expand,
+                                   __global const float8 *packets)
 {
     int stack[STACK], stack_m[STACK];
     int sp = 0;
     stack[sp] = 0;
-    stack_m[sp++] = (1 << SUB_VOXELS) - 1;
+    stack_m[sp++] = points;
     for (int i = 0; i < SUB_VOXELS; ++i) omega[i] = 0.0f;
     while (sp > 0) {
         --sp;
@@ -532,22 +508,6 @@ inline void winding_numbers_sub(const float3 *p, float *omega, float beta2, __gl
         }
     }
     for (int i = 0; i < SUB_VOXELS; ++i) omega[i] *= INV_4PI;
-}
-
-/* Winding numbers at listed points of a lattice: point index[i] (x fastest over `dims`, z counted
- * from z_offset) sits at base + (x, y, z) * spacing. The host lists brick corners, sub-brick corners
- * and the voxels that neither decides, a tile at a time (envbake/sdf.py _winding_sign). */
-__kernel void sdf_winding_points(__global const float8 *wide, __global const float8 *expand,
-                                 __global const float8 *packets, float beta, float4 base,
-                                 float spacing, int4 dims, int z_offset, int item_offset, int count,
-                                 __global const int *index, __global float *winding)
-{
-    int i = get_global_id(0) + item_offset;
-    if (i >= count) return;
-    int j = index[i];
-    float3 p = base.xyz + (float3)((float)(j % dims.x), (float)((j / dims.x) % dims.y),
-                                   (float)(j / (dims.x * dims.y) + z_offset)) * spacing;
-    winding[i] = winding_number(p, beta * beta, wide, expand, packets);
 }
 
 /* Edge function of p against edge (e0, e1) in 2D, evaluated with the edge's endpoints in a fixed
@@ -653,24 +613,32 @@ __kernel void sdf_parity(__global const float4 *tris, __global const float4 *box
     }
 }
 
-/* Winding numbers at the voxel centres of listed 2^3 sub-bricks of a tile: sub-brick index[i]
- * (x fastest over `subs`, the tile's sub-brick lattice, z counted from z_offset sub-bricks) has its
- * voxel (dx, dy, dz) at base + (2 sub + (dx, dy, dz)) * h; winding[8 i + dx + 2 dy + 4 dz]. Voxels
- * past the grid's edge are summed all the same (the host drops them). */
-__kernel void sdf_winding_subbricks(__global const float8 *wide, __global const float8 *expand,
-                                    __global const float8 *packets, float beta, float4 base, float h,
-                                    int4 subs, int z_offset, int item_offset, int count,
-                                    __global const int *index, __global float *winding)
+/* Winding numbers at points of a lattice, in blocks of 2^3: block index[i] (x fastest over `blocks`,
+ * the lattice's blocks) holds the points 2 block + (dx, dy, dz), point (x, y, z) at
+ * base + (x, y, z + z_offset) * spacing; those of mask[i] (bit dx + 2 dy + 4 dz) walk the tree
+ * together (winding_numbers_points) into winding[8 i + bit]; the others are left as they are. The
+ * host lists brick corners, sub-brick corners and the sub-bricks of voxels that neither decides, a
+ * tile at a time (envbake/sdf.py _winding_sign). */
+__kernel void sdf_winding_blocks(__global const float8 *wide, __global const float8 *expand,
+                                 __global const float8 *packets, float beta, float4 base, float spacing,
+                                 int4 blocks, int z_offset, int item_offset, int count,
+                                 __global const int *index, __global const uchar *mask,
+                                 __global float *winding)
 {
     int i = get_global_id(0) + item_offset;
     if (i >= count) return;
     int j = index[i];
-    float3 corner = base.xyz + (float3)((float)(j % subs.x), (float)((j / subs.x) % subs.y),
-                                        (float)(j / (subs.x * subs.y) + z_offset)) * (SUB * h);
+    int4 first = 2 * (int4)(j % blocks.x, (j / blocks.x) % blocks.y, j / (blocks.x * blocks.y), 0);
     float3 p[SUB_VOXELS];
-    for (int k = 0; k < SUB_VOXELS; ++k)
-        p[k] = corner + (float3)((float)(k % 2), (float)((k / 2) % 2), (float)(k / 4)) * h;
+    for (int k = 0; k < SUB_VOXELS; ++k) {
+        int4 v = first + (int4)(k % 2, (k / 2) % 2, k / 4 + z_offset, 0);
+        p[k] = base.xyz + (float3)((float)v.x, (float)v.y, (float)v.z) * spacing;
+    }
     float omega[SUB_VOXELS];
-    winding_numbers_sub(p, omega, beta * beta, wide, expand, packets);
-    for (int k = 0; k < SUB_VOXELS; ++k) winding[SUB_VOXELS * i + k] = omega[k];
+    int points = mask[i];
+    winding_numbers_points(p, points, omega, beta * beta, wide, expand, packets);
+    for (; points; points &= points - 1) {
+        int k = popcount((points & -points) - 1);
+        winding[SUB_VOXELS * i + k] = omega[k];
+    }
 }

@@ -126,8 +126,7 @@ CASES = [
     case("lut-beckmann-schlick-multiscatter", "lut --size 8 --ndf beckmann --geometry schlick --multiscatter "
          "--format rg32f -o {out}", "brdf_lut"),
     case("sdf-winding", "sdf {in}/ball.obj --resolution 8 --format r32f -o {out}",
-         "bvh_morton bvh_radix_tree bvh_lanes sdf_brick_distance sdf_voxel_distance sdf_winding_points "
-         "sdf_winding_subbricks"),
+         "bvh_morton bvh_radix_tree bvh_lanes sdf_brick_distance sdf_voxel_distance sdf_winding_blocks"),
     # the ball's leaves are small beside its bricks, whose voxels search the tree; the box's are
     # large, and its bricks list candidate leaves: each path of sdf_voxel_distance runs
     case("sdf-parity", "sdf {in}/box.obj --resolution 10 --format r32f --sign parity -o {out}",
