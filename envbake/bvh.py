@@ -44,7 +44,7 @@ NODE_FIELDS = 16     # float8 per wide node, must match kernels/sdf.cl
 PACKET_FIELDS = 32   # float8 per leaf packet (30 used), must match kernels/sdf.cl
 EXPANSION_FIELDS = 16  # float8 per wide node of winding-number data, must match kernels/sdf.cl
 CYLINDER_TRIANGLES = 512  # wide children of at most this many triangles also get a cylinder bound
-PACKET_CHUNK = 1 << 14  # packets derived at a time: bounds the float64 temporaries (~30 MB)
+PACKET_CHUNK = 1 << 10  # packets derived at a time: their float64 fields (2.5 MB) stay in the caches (16384: 1.3x slower)
 
 
 @dataclass
@@ -244,26 +244,45 @@ def _packets(vertices, sorted_faces, packet_start):
     their first triangle): a, ab, ac, bc, 1/|ab|^2, 1/|ac|^2, 1/|bc|^2, unit normal n, the in-plane
     edge normals n x ab, n x bc, n x ca, the offsets ab.(n x bc), ac.(n x ca) of the inside test,
     and 1 for a real triangle, 0 for a repeat. Derived in float64, so a sliver's normal is as good
-    as its corners; PACKET_CHUNK packets at a time."""
+    as its corners; PACKET_CHUNK packets at a time, into one reused float64 block of the fields."""
     f = len(sorted_faces)
-    columns = [np.ascontiguousarray(vertices[:, i]) for i in range(3)]
+    axes = np.ascontiguousarray(np.asarray(vertices, np.float64).T)  # (3, V): np.take of a corner gives (3, lanes)
     count = np.diff(np.append(packet_start, f))
     out = _aligned_zeros((len(packet_start), PACKET_FIELDS, WIDTH))
+    chunk = min(PACKET_CHUNK, len(packet_start)) * WIDTH
+    buffer = np.empty((PACKET_FIELDS - 3, chunk))  # the 29 float64 fields, in the order above (ufuncs write in place)
+    corner_b, corner_c, scratch = np.empty((3, chunk)), np.empty((3, chunk)), np.empty((2, chunk))
     for p0 in range(0, len(packet_start), PACKET_CHUNK):
         p1 = min(p0 + PACKET_CHUNK, len(packet_start))
         k = count[p0:p1, None]
         lane = (packet_start[p0:p1, None] + np.minimum(np.arange(WIDTH)[None, :], k - 1)).reshape(-1)
-        a, b, c = (np.stack([axis[sorted_faces[lane, i]] for axis in columns]) for i in range(3))  # (3, lanes)
-        ab, ac, bc = b - a, c - a, c - b
-        n = _cross(ab, ac)
-        n /= np.maximum(np.sqrt(_dot(n, n)), 1e-300)
-        m_bc, m_ca = _cross(n, bc), _cross(ac, n)
-        fields = [*a, *ab, *ac, *bc, 1.0 / np.maximum(_dot(ab, ab), 1e-300), 1.0 / np.maximum(_dot(ac, ac), 1e-300),
-                  1.0 / np.maximum(_dot(bc, bc), 1e-300), *n, *_cross(n, ab), *m_bc, *m_ca,
-                  _dot(ab, m_bc), _dot(ac, m_ca)]  # 29 rows, lane order = the packets' layout
+        m = len(lane)
+        fields = buffer[:, :m]
+        a, ab, ac, bc, inverse, n, m_ab, m_bc, m_ca = np.split(fields[:27], 9)  # views: (3, m) each
+        b, c, t, u = corner_b[:, :m], corner_c[:, :m], *scratch[:, :m]
+        corners = sorted_faces[lane]
+        np.take(axes, corners[:, 0], axis=1, out=a)
+        np.take(axes, corners[:, 1], axis=1, out=b)
+        np.take(axes, corners[:, 2], axis=1, out=c)
+        np.subtract(b, a, out=ab)
+        np.subtract(c, a, out=ac)
+        np.subtract(c, b, out=bc)
+        for i, edge in enumerate((ab, ac, bc)):
+            _dot(edge, edge, inverse[i], t)
+            np.maximum(inverse[i], 1e-300, out=inverse[i])
+            np.divide(1.0, inverse[i], out=inverse[i])
+        _cross(ab, ac, n, t)
+        _dot(n, n, t, u)
+        np.sqrt(t, out=t)
+        np.maximum(t, 1e-300, out=t)
+        n /= t
+        _cross(n, ab, m_ab, t)
+        _cross(n, bc, m_bc, t)
+        _cross(ac, n, m_ca, t)
+        _dot(ab, m_bc, fields[27], t)
+        _dot(ac, m_ca, fields[28], t)
         block = out[p0:p1]
-        for i, field in enumerate(fields):
-            block[:, i] = field.reshape(-1, WIDTH)
+        block[:, :len(fields)] = fields.reshape(len(fields), -1, WIDTH).transpose(1, 0, 2)  # one cast and copy
         block[:, len(fields)] = np.arange(WIDTH)[None, :] < k  # 1: a real triangle (winding sum)
     return out.reshape(-1)
 
@@ -277,10 +296,18 @@ def _aligned_zeros(shape, alignment: int = 128) -> np.ndarray:
     return raw[skip:skip + size].reshape(shape)
 
 
-def _cross(u, v):
-    """Cross products of (3, n) component arrays."""
-    return np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
+def _cross(u, v, out, tmp):
+    """out = u x v of (3, n) component arrays (out not u or v; tmp: n scratch values)."""
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        np.multiply(u[j], v[k], out=out[i])
+        np.multiply(u[k], v[j], out=tmp)
+        out[i] -= tmp
 
 
-def _dot(u, v):
-    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+def _dot(u, v, out, tmp):
+    """out = u . v of (3, n) component arrays, summed in the order x, y, z (tmp: n scratch values, not out)."""
+    np.multiply(u[0], v[0], out=out)
+    for i in (1, 2):
+        np.multiply(u[i], v[i], out=tmp)
+        out += tmp
