@@ -303,16 +303,36 @@ def _report(vertices, faces, skipped) -> dict:
 
 
 def _weld(vertices, faces):
-    """Face indices into vertices merged by exact position (a lexicographic sort: np.unique over
-    rows is 4x slower)."""
-    order = np.lexsort(vertices.T[::-1])
-    ordered = vertices[order]
-    new = np.ones(len(vertices), bool)
-    new[1:] = ((ordered[1:, 0] != ordered[:-1, 0]) | (ordered[1:, 1] != ordered[:-1, 1])
-               | (ordered[1:, 2] != ordered[:-1, 2]))
-    inverse = np.empty(len(vertices), np.int32 if len(vertices) < 2 ** 31 else np.int64)  # half the memory
-    inverse[order] = np.cumsum(new) - 1
-    return inverse[faces]
+    """Face indices into vertices merged by exact position: each vertex's rank among the distinct
+    positions in lexicographic (x, y, z) order. From each coordinate's rank among its axis' values,
+    packed into one int64 as far as they fit (21 bits each up to 2M vertices) and ranked again:
+    unstable argsorts, np.lexsort's stable ones are 1.7x slower. Distinct x values alone settle it."""
+    bits = max(1, (len(vertices) - 1).bit_length())
+    label, distinct = _dense_rank(vertices[:, 0])
+    if distinct < len(vertices):  # else no two vertices share an x: y and z cannot reorder them
+        packed = bits
+        for axis in (1, 2):
+            if packed + bits > 63:
+                label, packed = _dense_rank(label)[0], bits
+            label <<= bits
+            label |= _dense_rank(vertices[:, axis])[0]
+            packed += bits
+        label = _dense_rank(label)[0]
+    return label.astype(np.int32 if len(vertices) < 2 ** 31 else np.int64)[faces]  # half the memory
+
+
+def _dense_rank(values):
+    """(each value's rank among the distinct values, int64; how many are distinct). Equal as ==
+    has it: 0.0 and -0.0 are one value, and every NaN one of its own, ranked last (as in np.lexsort)."""
+    order = np.argsort(values)
+    ordered = values[order]
+    new = np.empty(len(values), bool)
+    new[0] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=new[1:])
+    count = np.cumsum(new)
+    rank = np.empty(len(values), np.int64)
+    rank[order] = count - 1
+    return rank, int(count[-1])
 
 
 def _non_degenerate(vertices, faces, reach):
