@@ -350,8 +350,9 @@ def _non_degenerate(vertices, faces, reach):
 
 def _topology(welded):
     """Open edges, watertightness and orientation consistency of the welded triangles, from one sort
-    of the edges: each edge as (smaller corner, larger corner, traversed forward), one int64 a use,
-    sorted in place (the topology is found beside the BVH build: its memory adds to the build's)."""
+    of the edges: each edge as (smaller corner, larger corner, traversed forward: the lowest bit),
+    one int64 a use, sorted in place (the topology is found beside the BVH build: its memory adds
+    to the build's)."""
     f = len(welded)
     n = int(welded.max()) + 1
     key = np.empty(3 * f, np.int64)
@@ -363,13 +364,15 @@ def _topology(welded):
         part <<= 1
         part += a < b
     key.sort()
-    forward = (key & 1).astype(np.int8)
-    key >>= 1  # the edge alone
-    first = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
-    uses = np.diff(np.append(first, len(key)))
-    forward_count = np.add.reduceat(forward, first, dtype=np.int64)
-    open_edges = int((uses == 1).sum())
-    manifold = bool((uses == 2).all())
+    # Neighbours in the sorted uses: their xor is 0 for the same edge the same way, 1 for the same
+    # edge the other way, more for another edge. Flags per use, not per edge: no index arrays.
+    step = key[1:] ^ key[:-1]
+    start, end = np.ones(len(key), bool), np.ones(len(key), bool)  # the first, the last use of its edge
+    np.greater(step, 1, out=start[1:])
+    end[:-1] = start[1:]
+    open_edges = int(np.count_nonzero(start & end))  # used once
+    manifold = bool((start != end).all())  # every edge used twice: a first use, a last one, none between
     # Consistent winding: each edge shared by two faces is traversed once each way.
-    consistent = bool((forward_count[uses == 2] == 1).all())
+    pair = start[:-1] & end[1:] & ~end[:-1]  # the first use of an edge of two
+    consistent = not (pair & (step == 0)).any()
     return {"watertight": manifold, "winding_consistent": consistent, "open_edges": open_edges}
