@@ -89,13 +89,13 @@ def from_arrays(vertices, faces, name="mesh") -> Mesh:
         raise InputError(name, "the mesh has no triangles")
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InputError(name, "a face refers to a vertex that does not exist")
-    used = vertices[np.bincount(faces.reshape(-1), minlength=len(vertices)) > 0]
+    used = np.compress(np.bincount(faces.reshape(-1), minlength=len(vertices)) > 0, vertices, axis=0)  # 3x a mask's []
     if not np.isfinite(used).all():
         bad = int((~np.isfinite(used).all(axis=1)).sum())
         raise InputError(name, f"{bad} vertices are NaN or infinite")
     keep = _non_degenerate(vertices, faces, float(np.abs(used).max()))
     skipped = int(len(faces) - keep.sum())
-    faces = faces[keep]
+    faces = np.compress(keep, faces, axis=0)
     if len(faces) == 0:
         raise InputError(name, f"all {skipped} triangles are degenerate (zero area)")
     return Mesh(vertices, faces, _Background(_report, vertices, faces, skipped), str(name))
@@ -139,6 +139,7 @@ def _read(path: Path):
 
 _OBJ_IGNORED = {"vt", "vn", "vp", "o", "g", "s", "l", "usemtl", "mtllib"}
 INDEX_DIGITS = 9  # digits of a face index on the fast path, at most
+DEGENERATE_CHUNK = 1 << 14  # faces tested for zero area at a time
 
 
 def _read_plain_obj(path: Path):
@@ -339,13 +340,21 @@ def _non_degenerate(vertices, faces, reach):
     """Faces with a non-zero area (which rules out two corners at one position, welded or not: an
     edge of length 0 makes the cross product exactly 0). The mesh is scaled by a power of two
     (exact) to coordinates of at most 1 first (`reach`: the largest |coordinate| of a used vertex),
-    so the cross products neither overflow at 1e200 nor underflow at 1e-200."""
+    so the cross products neither overflow at 1e200 nor underflow at 1e-200. DEGENERATE_CHUNK faces
+    at a time: their float64 temporaries stay in the caches (all at once: 1.5x slower)."""
     exponent = -np.frexp(reach)[1]
-    x, y, z = (np.ldexp(vertices[:, k], exponent) for k in range(3))
-    ax, ay, az = x[faces[:, 0]], y[faces[:, 0]], z[faces[:, 0]]
-    ux, uy, uz = x[faces[:, 1]] - ax, y[faces[:, 1]] - ay, z[faces[:, 1]] - az
-    vx, vy, vz = x[faces[:, 2]] - ax, y[faces[:, 2]] - ay, z[faces[:, 2]] - az
-    return (uy * vz != uz * vy) | (uz * vx != ux * vz) | (ux * vy != uy * vx)
+    axes = np.ldexp(vertices.T, exponent, out=np.empty((3, len(vertices))))  # (3, V): np.take gives (3, faces)
+    keep = np.empty(len(faces), bool)
+    for f0 in range(0, len(faces), DEGENERATE_CHUNK):
+        corners = faces[f0:f0 + DEGENERATE_CHUNK]
+        a = np.take(axes, corners[:, 0], axis=1)
+        u = np.take(axes, corners[:, 1], axis=1)
+        v = np.take(axes, corners[:, 2], axis=1)
+        u -= a
+        v -= a
+        keep[f0:f0 + DEGENERATE_CHUNK] = ((u[1] * v[2] != u[2] * v[1]) | (u[2] * v[0] != u[0] * v[2])
+                                          | (u[0] * v[1] != u[1] * v[0]))
+    return keep
 
 
 def _topology(welded):
