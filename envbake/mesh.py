@@ -245,8 +245,9 @@ def _token_starts(text) -> np.ndarray:
     """Positions in `text` where a whitespace-separated token starts (bytes up to space count as
     whitespace, as numpy's number parser reads them)."""
     word = text > 32
-    start = word[1:] > word[:-1]
-    return np.concatenate([[0] if word[0] else [], np.flatnonzero(start) + 1]).astype(np.int64)
+    at = np.flatnonzero(word[1:] > word[:-1])
+    at += 1
+    return np.concatenate([[0], at]) if word[0] else at
 
 
 def _tokens_per_line(at, offsets) -> np.ndarray:
