@@ -252,6 +252,9 @@ def _token_starts(text) -> np.ndarray:
 
 def _tokens_per_line(at, offsets) -> np.ndarray:
     """How many of the token starts `at` fall in each line (lines start at `offsets`)."""
+    k = len(at) // len(offsets)
+    if k and len(at) == k * len(offsets) and (at[::k] >= offsets).all() and (at[k - 1::k][:-1] < offsets[1:]).all():
+        return np.full(len(offsets), k)  # line i holds tokens k i .. k i + k - 1: no search (5x faster)
     return np.diff(np.append(np.searchsorted(at, offsets), len(at)))
 
 
