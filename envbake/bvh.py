@@ -16,9 +16,9 @@ The build (kernels/bvh.cl does the per-triangle and per-node work, numpy the res
    triangles split into at most 8 nearly full packets of at most 8 (lanes are the cost); one
    of at most 8 is a packet itself.
 4. Every lane's bounds and winding-number data from its own run of triangles (bvh_lanes): box,
-   a flat cylinder around its mean plane for lanes of at most CYLINDER_TRIANGLES triangles
-   (far from a finely tessellated surface a box, fat across the surface, cannot tell the leaf
-   under the query point from its neighbours; a cylinder can), and Barill et al.'s (2018)
+   a flat box oriented to its mean plane for lanes of at most ORIENTED_TRIANGLES triangles
+   (far from a finely tessellated surface an axis-aligned box, fat across the surface, cannot tell
+   the leaf under the query point from its neighbours; an oriented one can), and Barill et al.'s (2018)
    first-order expansion. A lane sums its triangles in a fixed order, with no atomics: the same
    bits every run, whatever the device's scheduling.
 5. The leaf packets' triangle data in numpy float64 (a sliver's normal is as good as its corners).
@@ -40,10 +40,10 @@ from . import runtime
 LEAF_SIZE = 4        # triangles per binary leaf of the parity tree, at most
 WIDTH = 8            # children per wide node and triangles per leaf packet: one float8 (kernels/sdf.cl)
 BOTTOM = WIDTH * WIDTH  # a child of at most this many triangles is not opened further
-NODE_FIELDS = 16     # float8 per wide node, must match kernels/sdf.cl
+NODE_FIELDS = 20     # float8 per wide node, must match kernels/sdf.cl and kernels/bvh.cl
 PACKET_FIELDS = 32   # float8 per leaf packet (30 used), must match kernels/sdf.cl
 EXPANSION_FIELDS = 16  # float8 per wide node of winding-number data, must match kernels/sdf.cl
-CYLINDER_TRIANGLES = 512  # wide children of at most this many triangles also get a cylinder bound
+ORIENTED_TRIANGLES = 512  # wide children of at most this many triangles also get an oriented box
 PACKET_CHUNK = 1 << 10  # packets derived at a time: their float64 fields (2.5 MB) stay in the caches (16384: 1.3x slower)
 
 
@@ -126,10 +126,10 @@ def build_bvh(vertices, faces, winding: bool = True, rt=None) -> Bvh:
     expansion = np.zeros((n_wide, EXPANSION_FIELDS, WIDTH), np.float32)
     device_wide, device_expansion = rt.to_device(wide, writable=True), rt.to_device(expansion, writable=True)
     lanes = len(wide_lanes["first"])
-    slack = 1e-6 * float(np.abs(points).max() + 1.0)  # float32 rounding: keep cylinders conservative
+    slack = 1e-6 * float(np.abs(points).max() + 1.0)  # float32 rounding: keep oriented boxes conservative
     rt.run("bvh_lanes", (lanes,), device_points, device_faces, rt.to_device(wide_lanes["first"]),
            rt.to_device(wide_lanes["count"]), rt.to_device(wide_lanes["slot"]), rt.to_device(wide_lanes["ref"]),
-           np.int32(CYLINDER_TRIANGLES), np.int32(lanes),
+           np.int32(ORIENTED_TRIANGLES), np.int32(lanes),
            np.float32(slack), np.int32(winding), device_wide, device_expansion)
     packets = _packets(vertices, sorted_faces, packet_start)  # on the host while the device fills the lanes
     rt.to_host(device_wide, out=wide)
@@ -179,7 +179,7 @@ def _collapse(first, count, left, right):
 
     Wide nodes: first the inner ones (binary nodes of more than BOTTOM triangles) level by level
     from the root, then the bottom ones. A lane's ref is an inner or bottom wide node, or ~packet.
-    Lanes are in ascending triangle count, so lane 0 has a cylinder if any lane does (kernels/sdf.cl).
+    Lanes are in ascending triangle count, so lane 0 has an oriented box if any lane does (kernels/sdf.cl).
     """
     f = int(count[0])  # the root's
     inner, inner_lanes = [], []

@@ -71,22 +71,26 @@ __kernel void bvh_radix_tree(__global const ulong *keys, int count, __global int
     right[i] = hi == gamma + 1 ? count - 1 + gamma + 1 : gamma + 1;
 }
 
+#define NODE_RECORD 20  /* float8 per wide node: NODE_FIELDS in kernels/sdf.cl and envbake/bvh.py */
+
 inline float3 min3v(float3 a, float3 b) { return a < b ? a : b; }
 inline float3 max3v(float3 a, float3 b) { return a > b ? a : b; }
 
 /* The record of one lane of the 8-wide tree, the sorted triangles first[l] .. first[l] + count[l] - 1,
  * written to lane slot[l] % 8 of wide node slot[l] / 8 (layouts: kernels/sdf.cl): box min and max,
- * and where the lane holds at most `cylinder_max` triangles, a flat cylinder around their mean plane
- * (centre = area-weighted centroid, axis = unit area vector, radius, half height; radius -1: none);
- * with winding data, the expansion record: centre, radius, area vector, trace of M and M's first 8
- * entries, M = sum_t a_t (c_t - centre)^T = S - A centre^T with the first moment S = sum_t a_t c_t^T
- * (Barill et al. 2018). The radius is the farthest corner's distance where the lane gets a cylinder
- * (a second pass over its triangles), else the farthest box corner's: larger, so the expansion's
- * error bound holds either way. `slack` widens the cylinder and radius for float32 rounding.
- * Each lane sums its own triangles in a fixed order: no atomics, the same bits every run. */
+ * and where the lane holds at most `oriented_max` triangles, a flat box oriented to their mean plane:
+ * axis n = the unit area vector, u = the in-plane direction to the corner farthest from the
+ * area-weighted centroid, v = n x u; its centre and half extents along n, u, v (half extent along n
+ * -1: none); with winding data, the expansion record: centre, radius, area vector, trace of M and M's
+ * first 8 entries, M = sum_t a_t (c_t - centre)^T = S - A centre^T with the first moment
+ * S = sum_t a_t c_t^T (Barill et al. 2018). The radius is the farthest corner's distance where the
+ * lane gets an oriented box (passes over its triangles), else the farthest box corner's: larger, so
+ * the expansion's error bound holds either way. `slack` widens the oriented box and the radius for
+ * float32 rounding. Each lane sums its own triangles in a fixed order: no atomics, the same bits
+ * every run. */
 __kernel void bvh_lanes(__global const float4 *vertices, __global const int *faces, __global const int *first,
                         __global const int *count, __global const int *slot, __global const int *ref,
-                        int cylinder_max, int lanes, float slack, int winding,
+                        int oriented_max, int lanes, float slack, int winding,
                         __global float *wide, __global float *expand)
 {
     int l = get_global_id(0);
@@ -112,35 +116,49 @@ __kernel void bvh_lanes(__global const float4 *vertices, __global const int *fac
     float3 centre = area > 0.0f ? weighted / area : 0.5f * (lo + hi);
     float len = sqrt(dot(area_vec, area_vec));
     float3 axis = len > 0.0f ? area_vec / len : (float3)(0.0f, 0.0f, 1.0f);
-    bool cylinder = count[l] <= cylinder_max;
+    bool oriented = count[l] <= oriented_max;
     float3 far = max3v(hi - centre, centre - lo);
-    float radius2 = dot(far, far), lateral = 0.0f, height = 0.0f;
-    if (cylinder) {
+    float radius2 = dot(far, far), lateral = 0.0f;
+    float3 u = fabs(axis.x) < 0.9f ? (float3)(1.0f, 0.0f, 0.0f) : (float3)(0.0f, 1.0f, 0.0f);
+    float3 e_lo = (float3)(INFINITY), e_hi = (float3)(-INFINITY);  /* along n, u, v */
+    if (oriented) {
         radius2 = 0.0f;
+        float3 across = (float3)(0.0f);
         for (int t = start; t < end; ++t) {
             for (int k = 0; k < 3; ++k) {
                 float3 o = vertices[faces[3 * t + k]].xyz - centre;
-                float3 q = cross(o, axis);
-                float z = dot(o, axis);
+                float3 q = o - dot(o, axis) * axis;
                 radius2 = fmax(radius2, dot(o, o));
-                lateral = fmax(lateral, dot(q, q));
-                height = fmax(height, z < 0.0f ? -z : z);
+                if (dot(q, q) > lateral) { lateral = dot(q, q); across = q; }
+            }
+        }
+        u = lateral > 0.0f ? across : u - dot(u, axis) * axis;  /* else any in-plane direction */
+        u = normalize(u);
+        float3 v = cross(axis, u);
+        for (int t = start; t < end; ++t) {
+            for (int k = 0; k < 3; ++k) {
+                float3 o = vertices[faces[3 * t + k]].xyz - centre;
+                float3 x = (float3)(dot(o, axis), dot(o, u), dot(o, v));
+                e_lo = min3v(e_lo, x);
+                e_hi = max3v(e_hi, x);
             }
         }
     }
     float radius = sqrt(radius2);
-    float extra = slack + 1e-6f * radius;  /* rounding of the offsets and the axis */
+    float extra = slack + 1e-6f * radius;  /* rounding of the offsets and the axes */
     int node = slot[l] / 8, lane = slot[l] % 8;
-    __global float *w = wide + node * 16 * 8 + lane;
-    float record[16] = {lo.x, lo.y, lo.z, hi.x, hi.y, hi.z, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f,
-                        -1.0f, 0.0f, as_float(ref[l]), 0.0f};
-    if (cylinder) {
-        record[6] = centre.x; record[7] = centre.y; record[8] = centre.z;
+    __global float *w = wide + node * NODE_RECORD * 8 + lane;
+    float record[NODE_RECORD] = {lo.x, lo.y, lo.z, hi.x, hi.y, hi.z, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f,
+                                 -1.0f, 0.0f, as_float(ref[l]), 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+    if (oriented) {
+        float3 mid = 0.5f * (e_lo + e_hi), reach = 0.5f * (e_hi - e_lo) + extra;
+        float3 c = centre + mid.x * axis + mid.y * u + mid.z * cross(axis, u);
+        record[6] = c.x; record[7] = c.y; record[8] = c.z;
         record[9] = axis.x; record[10] = axis.y; record[11] = axis.z;
-        record[12] = sqrt(lateral) + extra;
-        record[13] = height + extra;
+        record[12] = reach.x; record[13] = reach.y; record[15] = reach.z;
+        record[16] = u.x; record[17] = u.y; record[18] = u.z;
     }
-    for (int k = 0; k < 16; ++k) w[8 * k] = record[k];
+    for (int k = 0; k < NODE_RECORD; ++k) w[8 * k] = record[k];
     if (!winding) return;
     float3 mx = sx - area_vec.x * centre, my = sy - area_vec.y * centre, mz = sz - area_vec.z * centre;
     __global float *e = expand + node * 16 * 8 + lane;

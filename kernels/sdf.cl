@@ -24,7 +24,7 @@
 #define BRICK_VOXELS (BRICK * BRICK * BRICK)
 #define STACK 64
 #define WIDTH 8
-#define NODE_FIELDS 16
+#define NODE_FIELDS 20
 #define PACKET_FIELDS 32
 #define CANDIDATES 16  /* leaves listed per brick, at most: envbake/sdf.py */
 #define LIST_LEAF_VOXELS 5.0f  /* bricks list candidates only where the nearest leaf is this many voxels across */
@@ -83,8 +83,9 @@ inline float min8(float8 v)
 }
 
 /* Squared lower bounds on the distance from p to anything inside each child of wide node w: the
- * larger of the distances to its box and to its flat bounding cylinder (tight across a nearly
- * planar patch). Empty lanes have an inverted box: +inf. */
+ * larger of the distances to its box and to its box oriented to the mean plane (n, u and v = n x u,
+ * half extents w[12], w[13], w[15]: tight across a nearly planar patch, and along it). Empty lanes
+ * have an inverted box: +inf. */
 inline float8 child_dist2(float3 p, __global const float8 *w)
 {
     float8 px = (float8)(p.x), py = (float8)(p.y), pz = (float8)(p.z);
@@ -92,13 +93,14 @@ inline float8 child_dist2(float3 p, __global const float8 *w)
     float8 dy = max8v(max8v(w[1] - py, py - w[4]), (float8)(0.0f));
     float8 dz = max8v(max8v(w[2] - pz, pz - w[5]), (float8)(0.0f));
     float8 to_box = dx * dx + dy * dy + dz * dz;
-    if (w[12].s0 < 0.0f)  /* children too large for a cylinder (they share a level; lane 0 is never empty) */
+    if (w[12].s0 < 0.0f)  /* children too large for an oriented box (they share a level; lane 0 is never empty) */
         return to_box;
     float8 qx = px - w[6], qy = py - w[7], qz = pz - w[8];
-    float8 z = qx * w[9] + qy * w[10] + qz * w[11];
-    float8 radial = sqrt(max8v(qx * qx + qy * qy + qz * qz - z * z, (float8)(0.0f)));
-    float8 hz = max8v(abs8(z) - w[13], (float8)(0.0f)), hr = max8v(radial - w[12], (float8)(0.0f));
-    return w[12] >= 0.0f ? max8v(to_box, hz * hz + hr * hr) : to_box;
+    float8 vx = w[10] * w[18] - w[11] * w[17], vy = w[11] * w[16] - w[9] * w[18], vz = w[9] * w[17] - w[10] * w[16];
+    float8 hn = max8v(abs8(qx * w[9] + qy * w[10] + qz * w[11]) - w[12], (float8)(0.0f));
+    float8 hu = max8v(abs8(qx * w[16] + qy * w[17] + qz * w[18]) - w[13], (float8)(0.0f));
+    float8 hv = max8v(abs8(qx * vx + qy * vy + qz * vz) - w[15], (float8)(0.0f));
+    return w[12] >= 0.0f ? max8v(to_box, hn * hn + hu * hu + hv * hv) : to_box;
 }
 
 /* Push `node` (lower bound `bound`, point mask `mask`) onto the run stack[base .. sp) of one node's

@@ -99,16 +99,16 @@ def test_tree_invariants(name):
         record = wide[node, :, lane]
         # the box holds every corner under the lane
         assert (record[0:3] <= corners.min(axis=0)).all() and (record[3:6] >= corners.max(axis=0)).all()
-        if record[12] >= 0:  # and the cylinder does too
+        if record[12] >= 0:  # and the oriented box does too, in an orthonormal frame
             offset = corners.astype(np.float64) - record[6:9]
-            axis = record[9:12].astype(np.float64)
-            height = offset @ axis
-            lateral = np.linalg.norm(offset - height[:, None] * axis, axis=1)
-            assert (np.abs(height) <= record[13]).all() and (lateral <= record[12]).all()
-            assert len(run) <= bvh_module.CYLINDER_TRIANGLES
+            n, u = record[9:12].astype(np.float64), record[16:19].astype(np.float64)
+            np.testing.assert_allclose([n @ n, u @ u, n @ u], [1.0, 1.0, 0.0], atol=1e-6)
+            for axis, reach in ((n, record[12]), (u, record[13]), (np.cross(n, u), record[15])):
+                assert (np.abs(offset @ axis) <= reach).all()
+            assert len(run) <= bvh_module.ORIENTED_TRIANGLES
         else:
-            assert len(run) > bvh_module.CYLINDER_TRIANGLES
-        # a wide node whose lane 0 has no cylinder has none anywhere (kernels/sdf.cl tests lane 0)
+            assert len(run) > bvh_module.ORIENTED_TRIANGLES
+        # a wide node whose lane 0 has no oriented box has none anywhere (kernels/sdf.cl tests lane 0)
         if wide[node, 12, 0] < 0:
             assert (wide[node, 12] < 0).all()
 
