@@ -36,6 +36,7 @@ from functools import cached_property
 import numpy as np
 
 from . import runtime
+from .errors import EnvbakeError
 
 LEAF_SIZE = 4        # triangles per binary leaf of the parity tree, at most
 WIDTH = 8            # children per wide node and triangles per leaf packet: one float8 (kernels/sdf.cl)
@@ -43,6 +44,7 @@ BOTTOM = WIDTH * WIDTH  # a child of at most this many triangles is not opened f
 NODE_FIELDS = 20     # float8 per wide node, must match kernels/sdf.cl and kernels/bvh.cl
 PACKET_FIELDS = 32   # float8 per leaf packet (30 used), must match kernels/sdf.cl
 EXPANSION_FIELDS = 16  # float8 per wide node of winding-number data, must match kernels/sdf.cl
+WIDE_LEVELS = 13     # levels of the 8-wide tree the kernels' stacks hold (STACK in kernels/sdf.cl)
 ORIENTED_TRIANGLES = 512  # wide children of at most this many triangles also get an oriented box
 PACKET_CHUNK = 1 << 10  # packets derived at a time: their float64 fields (2.5 MB) stay in the caches (16384: 1.3x slower)
 
@@ -119,6 +121,9 @@ def build_bvh(vertices, faces, winding: bool = True, rt=None) -> Bvh:
     device_faces = rt.to_device(sorted_faces)
     first, count, left, right = _radix_tree(rt, keys)
     wide_lanes, packet_start = _collapse(first, count, left, right)
+    if wide_lanes["levels"] > WIDE_LEVELS:  # balanced, that is 8^12 triangles: only a pathological spread
+        raise EnvbakeError(f"the mesh's BVH is {wide_lanes['levels']} levels deep, beyond the {WIDE_LEVELS} "
+                           f"the distance kernels walk: its triangles are spread too unevenly")
 
     n_wide = wide_lanes["nodes"]
     wide = np.zeros((n_wide, NODE_FIELDS, WIDTH), np.float32)
@@ -236,6 +241,7 @@ def _collapse(first, count, left, right):
     }
     out = {k: np.ascontiguousarray(v, np.int32) for k, v in lanes_out.items()}
     out["nodes"] = n_inner + len(bottom)
+    out["levels"] = len(inner_lanes) + 1  # at most: bottom nodes hang below any inner level
     return out, packet_start
 
 

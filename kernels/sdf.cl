@@ -22,7 +22,7 @@
 
 #define BRICK 4
 #define BRICK_VOXELS (BRICK * BRICK * BRICK)
-#define STACK 64
+#define STACK 96  /* tree walks' stacks: 1 + 7 per wide level, so 13 levels (envbake/bvh.py WIDE_LEVELS) */
 #define WIDTH 8
 #define NODE_FIELDS 20
 #define PACKET_FIELDS 32

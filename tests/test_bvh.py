@@ -12,7 +12,7 @@ import pytest
 from envbake import bvh as bvh_module
 from envbake import mesh as mesh_module
 from envbake import runtime, sdf
-from envbake.errors import InputError
+from envbake.errors import EnvbakeError, InputError
 from envbake.mesh import from_arrays, load_mesh
 from tests import meshes
 from tests.reference import sdf as ref
@@ -152,6 +152,16 @@ def test_parity_tree_bounds_its_leaves():
     for node in range(bvh.leaf_base):  # parents hold their children
         for child in (2 * node + 1, 2 * node + 2):
             assert (bounds[node, 0] <= bounds[child, 0]).all() and (bounds[node, 1] >= bounds[child, 1]).all()
+
+
+def test_a_tree_deeper_than_the_kernels_walk_is_refused(monkeypatch):
+    """The walks' stacks hold WIDE_LEVELS levels (1 + 7 entries a level); a deeper tree would overrun
+    them, so the build refuses it with a message (the limit lowered here below the clustered case's
+    depth; at the default the same build passes, as in the other tests)."""
+    vertices, faces = CASES["clustered"]
+    monkeypatch.setattr(bvh_module, "WIDE_LEVELS", 2)
+    with pytest.raises(EnvbakeError, match=r"BVH is [3-9] levels deep, beyond the 2 the distance kernels walk"):
+        bvh_module.build_bvh(vertices, faces)
 
 
 def test_build_is_byte_identical_across_runs():
