@@ -301,20 +301,21 @@ def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distan
 
     def winding_at(base, spacing, needed, z_offset):
         """Winding numbers at the lattice points base + (x, y, z_offset + z) * spacing where `needed`
-        (z, y, x) is set (NaN elsewhere), summed by the 2^3 blocks of points that hold any
+        (z, y, x) is set (0 elsewhere), summed by the 2^3 blocks of points that hold any
         (sdf_winding_blocks: a block's points walk the tree together)."""
-        blocks = tuple(-(-n // 2) for n in needed.shape)
-        padded = np.zeros(tuple(2 * n for n in blocks), bool)
-        padded[:needed.shape[0], :needed.shape[1], :needed.shape[2]] = needed
-        # per block, its points (dz, dy, dx) as bits dx + 2 dy + 4 dz
-        points = padded.reshape(blocks[0], 2, blocks[1], 2, blocks[2], 2).transpose(0, 2, 4, 1, 3, 5)
-        bits = np.packbits(points.reshape(-1, 8), axis=1, bitorder="little").reshape(-1)
+        shape = needed.shape
+        padded = np.zeros(tuple(n + n % 2 for n in shape), bool)
+        padded[:shape[0], :shape[1], :shape[2]] = needed
+        bits = np.zeros(tuple(n // 2 for n in padded.shape), np.uint8)  # per block, its points
+        for dz, dy, dx in np.ndindex(2, 2, 2):
+            bits |= padded[dz::2, dy::2, dx::2].view(np.uint8) << np.uint8(dx + 2 * dy + 4 * dz)
+        bits = bits.reshape(-1)
         index = np.flatnonzero(bits).astype(np.int32)
-        w = np.full((len(index), 8), np.nan, np.float32)
+        w = np.zeros(shape, np.float32)
         if len(index):
             out = rt.to_device(w, writable=True)
             device_index, device_mask = rt.to_device(index), rt.to_device(bits[index])
-            lattice = np.array([blocks[2], blocks[1], blocks[0], 0], np.int32)
+            lattice = np.array([shape[2], shape[1], shape[0], 0], np.int32)
             chunk = CHUNK_ITEMS // 8
             for start in range(0, len(index), chunk):
                 count = min(chunk, len(index) - start)
@@ -322,10 +323,7 @@ def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distan
                        lattice, np.int32(z_offset), np.int32(start), np.int32(len(index)), device_index,
                        device_mask, out)
             rt.to_host(out, out=w)
-        full = np.full((*blocks, 8), np.nan, np.float32)
-        full.reshape(-1, 8)[index] = w
-        full = full.reshape(*blocks, 2, 2, 2).transpose(0, 3, 1, 4, 2, 5).reshape(padded.shape)
-        return full[:needed.shape[0], :needed.shape[1], :needed.shape[2]]
+        return w
 
     def corners_of(cells, base, spacing, z_offset):
         """The corner lattice (cells + 1 per axis) with w summed at the corners of the `cells` set
@@ -334,7 +332,7 @@ def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distan
         needed = np.zeros(lattice, bool)
         for dz, dy, dx in np.ndindex(2, 2, 2):
             needed[dz:dz + cells.shape[0], dy:dy + cells.shape[1], dx:dx + cells.shape[2]] |= cells
-        return winding_at(base, spacing, needed, z_offset)
+        return np.where(needed, winding_at(base, spacing, needed, z_offset), np.float32(np.nan))
 
     clear = brick_dist > np.float32((BRICK * math.sqrt(3.0) / 2.0 + 1.0) * h)
     coarse = corners_of(clear, origin, BRICK * h, tile.bz)

@@ -615,22 +615,23 @@ __kernel void sdf_parity(__global const float4 *tris, __global const float4 *box
     }
 }
 
-/* Winding numbers at points of a lattice, in blocks of 2^3: block index[i] (x fastest over `blocks`,
- * the lattice's blocks) holds the points 2 block + (dx, dy, dz), point (x, y, z) at
- * base + (x, y, z + z_offset) * spacing; those of mask[i] (bit dx + 2 dy + 4 dz) walk the tree
- * together (winding_numbers_points) into winding[8 i + bit]; the others are left as they are. The
- * host lists brick corners, sub-brick corners and the sub-bricks of voxels that neither decides, a
- * tile at a time (envbake/sdf.py _winding_sign). */
+/* Winding numbers at points of a lattice (`lattice` points along x, y, z; point (x, y, z) at
+ * base + (x, y, z + z_offset) * spacing, its result at winding[(z * lattice.y + y) * lattice.x + x]),
+ * in blocks of 2^3: block index[i] (x fastest over the lattice's blocks) holds the points
+ * 2 block + (dx, dy, dz); those of mask[i] (bit dx + 2 dy + 4 dz) walk the tree together
+ * (winding_numbers_points); the others are left as they are. The host lists brick corners, sub-brick
+ * corners and the sub-bricks of voxels that neither decides, a tile at a time (envbake/sdf.py
+ * _winding_sign). */
 __kernel void sdf_winding_blocks(__global const float8 *wide, __global const float8 *expand,
                                  __global const float8 *packets, float beta, float4 base, float spacing,
-                                 int4 blocks, int z_offset, int item_offset, int count,
+                                 int4 lattice, int z_offset, int item_offset, int count,
                                  __global const int *index, __global const uchar *mask,
                                  __global float *winding)
 {
     int i = get_global_id(0) + item_offset;
     if (i >= count) return;
-    int j = index[i];
-    int4 first = 2 * (int4)(j % blocks.x, (j / blocks.x) % blocks.y, j / (blocks.x * blocks.y), 0);
+    int j = index[i], bx = (lattice.x + 1) / 2, by = (lattice.y + 1) / 2;
+    int4 first = 2 * (int4)(j % bx, (j / bx) % by, j / (bx * by), 0);
     float3 p[SUB_VOXELS];
     for (int k = 0; k < SUB_VOXELS; ++k) {
         int4 v = first + (int4)(k % 2, (k / 2) % 2, k / 4 + z_offset, 0);
@@ -641,6 +642,7 @@ __kernel void sdf_winding_blocks(__global const float8 *wide, __global const flo
     winding_numbers_points(p, points, omega, beta * beta, wide, expand, packets);
     for (; points; points &= points - 1) {
         int k = popcount((points & -points) - 1);
-        winding[SUB_VOXELS * i + k] = omega[k];
+        int4 v = first + (int4)(k % 2, (k / 2) % 2, k / 4, 0);
+        winding[(v.z * lattice.y + v.y) * lattice.x + v.x] = omega[k];
     }
 }
