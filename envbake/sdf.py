@@ -428,7 +428,7 @@ def _encode(volume, fmt: str, h: float, name="mesh"):
         return (volume - bias) / scale, {"type": "unorm8", "scale": scale, "bias": bias, "decode": decode,
                                          "band_voxels": R8_BAND_VOXELS}
     largest, smallest = FLOAT_RANGE[fmt]
-    reach = float(np.abs(volume).max())
+    reach = max(-float(volume.min()), float(volume.max()))  # no |volume| temporary (the size of the volume)
     scale = 1.0
     if reach > largest or h < smallest:
         scale = _power_of_two_below(h)
