@@ -14,8 +14,9 @@
  * radius, area vector, trace of M and M's first 8 entries row-major (first-order moment
  * M_ij = sum_t a_t,i (c_t - centre)_j, Barill et al. 2018).
  *
- * Voxels are visited brick by brick (BRICK^3 work-items per brick, x fastest inside a brick) so that
- * neighbouring work-items query neighbouring points; results are written x-fastest over the grid.
+ * Voxels are visited brick by brick, a work-item per 2^3 sub-brick whose eight voxels walk the tree
+ * together (nearest_dist2_points); bricks likewise in groups of 2^3, and the winding numbers' lattice
+ * points in blocks of 2^3. Results are written x-fastest over the grid.
  */
 
 #include "common.h"
@@ -182,17 +183,6 @@ inline void nearest_dist2_points(const float3 *p, int points, float *best, int *
             }
         }
     }
-}
-
-/* Voxel of brick-ordered work-item `gid`; false past the grid's edge (partial bricks). */
-inline bool brick_voxel(int gid, int4 dims, int4 bricks, int *brick, int4 *v)
-{
-    *brick = gid / BRICK_VOXELS;
-    int slot = gid % BRICK_VOXELS;
-    int bi = *brick % bricks.x, bj = (*brick / bricks.x) % bricks.y, bk = *brick / (bricks.x * bricks.y);
-    *v = (int4)(bi * BRICK + (slot % BRICK), bj * BRICK + (slot / BRICK) % BRICK,
-                bk * BRICK + slot / (BRICK * BRICK), 0);
-    return v->x < dims.x && v->y < dims.y && v->z < dims.z;
 }
 
 inline float3 voxel_centre(int4 v, float4 origin, float h)
