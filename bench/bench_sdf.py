@@ -206,6 +206,7 @@ def _bunny1m(report):
     signed = median_time(lambda: sdf.bake(mesh, opts, grid=grid), repeat=3)
     parts.update(distance_kernels_s=unsigned - parts["bvh_s"], winding_s=signed - unsigned)
     report("sdf_bunny1m_N128_split", **parts)
+    report("sdf_bunny1m_kernels_N128", **_kernel_times(mesh, 128))  # each kernel's seconds in one bake
 
     # Exactness on 2000 random voxels of the N = 128 volume.
     volume, grid = sdf.bake(mesh, sdf.SdfOptions(resolution=128, format="r32f"), grid=grid)
@@ -261,34 +262,41 @@ print(json.dumps(bench_sdf._kernel_times(load_mesh(bench_sdf.BUNNY), int(sys.arg
 """
 
 
+ROUNDS = 5  # whole-process runs at each N, interleaved
+
+
 def run_scaling(report):
     """The 69k bunny at N = 128, 256, 512: whole process, ratio per doubling, peak memory, kernels.
 
-    Every whole-process time is taken first, median of 3 at each N, and the kernel times each in
-    a child of their own, so no bake of this process (its device context, its arrays) lives beside
-    a timed one. load_1min: the machine's load average just after each N's runs (a 2-core machine
-    shared with other work reads slow there)."""
+    Every whole-process time is taken first, in ROUNDS rounds of one run at each N (medians per N),
+    so a slow spell of a shared VM (seen to last tens of seconds and double a run) weighs on every N
+    alike rather than on one; the kernel times each in a child of their own, so no bake of this
+    process (its device context, its arrays) lives beside a timed one. load_1min: the machine's load
+    average after the rounds (a 2-core machine shared with other work reads slow there)."""
     import json
     import os
+    import statistics
     import subprocess
 
-    times = {}
+    runs = {n: [] for n in (128, 256, 512)}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bunny_sdf.ktx2"
         time_process(envbake_cmd("sdf", BUNNY, "-o", out, "--resolution", 16), repeat=1)  # warm the cache
-        for n in (128, 256, 512):
-            times[n] = (time_process(envbake_cmd("sdf", BUNNY, "-o", out, "--resolution", n), repeat=3),
-                        os.getloadavg()[0])
+        for _ in range(ROUNDS):
+            for n in runs:
+                runs[n].append(time_process(envbake_cmd("sdf", BUNNY, "-o", out, "--resolution", n), repeat=1))
+        load = os.getloadavg()[0]
         cmd = envbake_cmd("sdf", BUNNY, "-o", out, "--resolution", 512)
         peak = {"peak_mb": _peak_gb(cmd) * 1e9 / 2 ** 20, "output_file_mb": out.stat().st_size / 2 ** 20}
     previous = None
-    for n, (t, load) in times.items():
-        row = {"envbake_s": t, "load_1min": load}
+    for n, times in runs.items():
+        t = statistics.median(times)
+        row = {"envbake_s": t, "runs_s": " ".join(f"{x:.2f}" for x in times), "load_1min": load}
         if previous:
             row["cost_over_previous_N"] = t / previous
         report(f"sdf_bunny_scaling_N{n}", **row, **(peak if n == 512 else {}))
         previous = t
-    for n in times:
+    for n in runs:
         kernels = subprocess.run([sys.executable, "-c", KERNEL_TIMES_CHILD, str(HERE), str(n)], check=True,
                                  capture_output=True, text=True, cwd=ROOT).stdout
         report(f"sdf_bunny_kernels_N{n}", **json.loads(kernels.splitlines()[-1]))
