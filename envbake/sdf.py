@@ -316,7 +316,7 @@ def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distan
             out = rt.to_device(w, writable=True)
             device_index, device_mask = rt.to_device(index), rt.to_device(bits[index])
             lattice = np.array([shape[2], shape[1], shape[0], 0], np.int32)
-            chunk = CHUNK_ITEMS // 8
+            chunk = CHUNK_ITEMS // SUB_VOXELS  # 2^3 points a work-item
             for start in range(0, len(index), chunk):
                 count = min(chunk, len(index) - start)
                 rt.run("sdf_winding_blocks", (count,), wide, expand, packets, beta, base, np.float32(spacing),
