@@ -104,6 +104,9 @@ inline float8 child_dist2(float3 p, __global const float8 *w)
     return w[12] >= 0.0f ? max8v(to_box, hn * hn + hu * hu + hv * hv) : to_box;
 }
 
+/* The index of the lowest set bit of mask (> 0): the next point of a mask (OpenCL 1.2 has no ctz). */
+inline int lowest_bit(int mask) { return popcount((mask & -mask) - 1); }
+
 /* Push `node` (lower bound `bound`, point mask `mask`) onto the run stack[base .. sp) of one node's
  * children, kept sorted by insertion: the smallest bound on top, popped first. */
 inline void push_sorted(int *stack, int *stack_m, float *stack_d, int base, int *sp, int node, int mask,
@@ -144,13 +147,13 @@ inline void nearest_dist2_points(const float3 *p, int points, float *best, int *
         int node = stack[sp], mask = stack_m[sp];
         if (ordered) {
             float worst = 0.0f;
-            for (int m = mask; m; m &= m - 1) worst = fmax(worst, best[popcount((m & -m) - 1)]);
+            for (int m = mask; m; m &= m - 1) worst = fmax(worst, best[lowest_bit(m)]);
             if (stack_d[sp] >= worst) continue;  /* no point of the entry can find anything nearer there */
         }
         if (node < 0) {
             __global const float8 *k = packets + PACKET_FIELDS * ~node;
             for (; mask; mask &= mask - 1) {
-                int i = popcount((mask & -mask) - 1);  /* the lowest point left */
+                int i = lowest_bit(mask);
                 float d2 = min8(packet_dist2(p[i], k));
                 bool nearer = d2 < best[i];  /* selects, not a branch: a CPU mispredicts it */
                 if (ordered) nearest[i] = nearer ? ~node : nearest[i];
@@ -162,7 +165,7 @@ inline void nearest_dist2_points(const float3 *p, int points, float *best, int *
         int8 open = (int8)(0);
         float8 lower = (float8)(INFINITY);
         for (; mask; mask &= mask - 1) {
-            int i = popcount((mask & -mask) - 1);
+            int i = lowest_bit(mask);
             float8 lb = child_dist2(p[i], w);
             open |= (lb < best[i]) & (int8)(1 << i);
             if (ordered) lower = min8v(lower, lb);
@@ -273,7 +276,7 @@ inline void nearest_candidates(const float3 *p, const float *d, const int *leaf,
         if (node < 0) {
             __global const float8 *k = packets + PACKET_FIELDS * ~node;
             for (; mask; mask &= mask - 1) {
-                int i = popcount((mask & -mask) - 1);
+                int i = lowest_bit(mask);
                 float8 ox, oy, oz;
                 float8 d2 = packet_offset(p[i], k, &ox, &oy, &oz);
                 int8 near = d2 <= reach2[i];
@@ -292,7 +295,7 @@ inline void nearest_candidates(const float3 *p, const float *d, const int *leaf,
         __global const float8 *w = wide + NODE_FIELDS * node;
         int8 open = (int8)(0);
         for (; mask; mask &= mask - 1) {
-            int i = popcount((mask & -mask) - 1);
+            int i = lowest_bit(mask);
             open |= (child_dist2(p[i], w) <= reach2[i]) & (int8)(1 << i);
         }
         int child[WIDTH], bricks[WIDTH];
@@ -301,7 +304,7 @@ inline void nearest_candidates(const float3 *p, const float *d, const int *leaf,
         for (int c = 0; c < WIDTH; ++c) {
             if (!bricks[c]) continue;
             if (sp == STACK) {  /* a shell too wide to walk here: these bricks' voxels search the tree */
-                for (int m = bricks[c] & walk; m; m &= m - 1) n[popcount((m & -m) - 1)] = -1;
+                for (int m = bricks[c] & walk; m; m &= m - 1) n[lowest_bit(m)] = -1;
                 walk &= ~bricks[c];
                 continue;
             }
@@ -477,7 +480,7 @@ inline void winding_numbers_points(const float3 *p, int points, float *omega, fl
         int node = stack[sp], mask = stack_m[sp];
         int8 ref = as_int8(wide[NODE_FIELDS * node + 14]), far, opened = (int8)(0);
         while (mask) {
-            int i = popcount((mask & -mask) - 1);  /* the lowest point left */
+            int i = lowest_bit(mask);
             mask &= mask - 1;
             omega[i] += far_field(p[i], beta2, expand + 16 * node, ref, &far);
             opened |= (~far & (ref != 0)) & (int8)(1 << i);
@@ -490,7 +493,7 @@ inline void winding_numbers_points(const float3 *p, int points, float *omega, fl
             if (child[c] < 0) {
                 __global const float8 *k = packets + PACKET_FIELDS * ~child[c];
                 for (int m = points[c]; m; m &= m - 1) {
-                    int i = popcount((m & -m) - 1);
+                    int i = lowest_bit(m);
                     omega[i] += packet_solid_angle(p[i], k);
                 }
             } else {
@@ -631,7 +634,7 @@ __kernel void sdf_winding_blocks(__global const float8 *wide, __global const flo
     int points = mask[i];
     winding_numbers_points(p, points, omega, beta * beta, wide, expand, packets);
     for (; points; points &= points - 1) {
-        int k = popcount((points & -points) - 1);
+        int k = lowest_bit(points);
         int4 v = first + (int4)(k % 2, (k / 2) % 2, k / 4, 0);
         winding[(v.z * lattice.y + v.y) * lattice.x + v.x] = omega[k];
     }
