@@ -15,15 +15,16 @@ import argparse
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-SUN = ROOT / "sample_hdris" / "sunset.exr"
-STUDIO = ROOT / "tests" / "data" / "hdri" / "studio.exr"
-TORUS = ROOT / "sample_meshes" / "torus.obj"
-SPOT = ROOT / "tests" / "data" / "meshes" / "spot.obj"
+# copied into the corpus and named relative to it, so sidecars (which record the source's path) agree
+INPUTS = {"sunset.exr": ROOT / "sample_hdris" / "sunset.exr", "studio.exr": ROOT / "tests" / "data" / "hdri" / "studio.exr",
+          "torus.obj": ROOT / "sample_meshes" / "torus.obj", "spot.obj": ROOT / "tests" / "data" / "meshes" / "spot.obj"}
+SUN, STUDIO, TORUS, SPOT = (f"inputs/{name}" for name in INPUTS)
 
 # case name -> envbake arguments ({out} is the case's folder)
 CASES: dict[str, list[str]] = {}
@@ -76,15 +77,17 @@ INFO = ["cubemap_rgba16f_ktx2/cube.ktx2", "cubemap_rgb9e5_dds/cube.dds", "cubema
 
 
 def bake(corpus: Path) -> None:
-    corpus.mkdir(parents=True, exist_ok=True)
+    (corpus / "inputs").mkdir(parents=True, exist_ok=True)
+    for name, path in INPUTS.items():
+        shutil.copyfile(path, corpus / "inputs" / name)
     env = dict(os.environ, PYTHONHASHSEED="0")
     order = sorted(CASES, key=lambda c: (c.startswith(("preview", "cubemap_from")), c))
     for case in order:
-        out = corpus / case
-        out.mkdir(exist_ok=True)
-        args = [str(a).format(out=out, corpus=corpus) for a in CASES[case]]
+        (corpus / case).mkdir(exist_ok=True)
+        args = [str(a).format(out=case, corpus=".") for a in CASES[case]]
         run = subprocess.run([sys.executable, "-m", "envbake", *args, "--quiet"], env=env, capture_output=True,
-                             text=True)
+                             text=True, cwd=corpus)
+        out = corpus / case
         (out / "_exit").write_text(f"{run.returncode}\n{run.stderr}")
         print(f"{case}: exit {run.returncode}", flush=True)
     for rel in INFO:
@@ -95,7 +98,7 @@ def bake(corpus: Path) -> None:
                              env=env, capture_output=True, text=True, cwd=corpus)
         (corpus / (rel.replace("/", "__") + ".info.json")).write_text(f"{run.returncode}\n{run.stdout}{run.stderr}")
     digests = {str(p.relative_to(corpus)): hashlib.sha256(p.read_bytes()).hexdigest()
-               for p in sorted(corpus.rglob("*")) if p.is_file() and p.name != "digests.json"}
+               for p in sorted(corpus.rglob("*")) if p.is_file() and p.name != "digests.json" and p.parent.name != "inputs"}
     (corpus / "digests.json").write_text(json.dumps(digests, indent=1))
     print(f"{len(digests)} files")
 

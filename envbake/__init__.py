@@ -19,12 +19,12 @@ import types
 
 __version__ = "0.1.0"
 
-# public name -> (module, attribute)
+from .stages import STAGES  # noqa: E402  (the table imports no numpy)
+
+# public name -> (module, attribute): each stage of envbake.stages' table, its options type, and build
 _API = {
-    "cubemap": ("cubemap", "cubemap"), "CubemapOptions": ("cubemap", "CubemapOptions"),
-    "prefilter": ("prefilter", "prefilter"), "PrefilterOptions": ("prefilter", "PrefilterOptions"),
-    "lut": ("lut", "lut"), "LutOptions": ("lut", "LutOptions"),
-    "sdf": ("sdf", "sdf"), "SdfOptions": ("sdf", "SdfOptions"),
+    **{name: (name, name) for name in STAGES},
+    **{stage.options.__name__: ("options", stage.options.__name__) for stage in STAGES.values()},
     "build": ("build", "build"), "BuildOptions": ("build", "BuildOptions"),
 }
 _STAGES = {name for name, (module, attr) in _API.items() if name == module == attr}

@@ -24,6 +24,7 @@ import click
 from . import __version__
 from .errors import EnvbakeError, OptionError
 from .options import COLOR_FORMATS
+from .stages import STAGES
 
 log = logging.getLogger("envbake")
 
@@ -121,7 +122,7 @@ def _quiet(quiet: bool):
 @click.option("--layout", type=click.Choice(["equirect", "hcross", "vcross", "hstrip", "vstrip", "cube"]),
               default=None, help="Source layout (cube: OpenEXR's N x 6N cube map); default: an EXR's envmap "
               "attribute, else the aspect ratio.")
-@click.option("--preset", type=click.Choice(["three"]), default=None,
+@click.option("--preset", type=click.Choice(list(STAGES["cubemap"].presets)), default=None,
               help="Write an engine's own cube files instead. three: -o DIR (default <stem>_cubemap), six "
               "Radiance faces DIR/px.hdr, nx.hdr, py.hdr, ny.hdr, pz.hdr, nz.hdr (level 0; three's loader takes "
               "no mips) in three's cube frame, so scene.background and scene.environment show the HDRI "
@@ -138,8 +139,7 @@ def cubemap(source, output, face_size, fmt, no_mips, rotate, layout, preset, con
     from .hdri import read_early
 
     if preset is not None:  # the preset decides these: a value given too would be ignored silently
-        _refuse_preset_decides(preset, (("fmt", "--format"), ("no_mips", "--no-mips"),
-                                        ("container", "--container"), ("zstd", "--zstd")))
+        _refuse_preset_decides("cubemap", preset)
     elif output is not None and output.is_dir():
         click.echo(f"envbake: error: {output}: is a folder; cubemap writes a file (or a folder with --preset)",
                    err=True)
@@ -161,10 +161,17 @@ def cubemap(source, output, face_size, fmt, no_mips, rotate, layout, preset, con
         click.echo(f"{result.path}: cube {result.texture.width}² × {len(result.texture.levels)} levels, {fmt}")
 
 
-def _refuse_preset_decides(preset: str, options) -> None:
-    """Usage error if one of `options` ((parameter, flag) pairs) was given: --preset decides it."""
+# options field -> (click parameter, flag) for the options a preset decides (envbake.stages)
+_PRESET_FLAGS = {"format": ("fmt", "--format"), "mips": ("no_mips", "--no-mips"), "container": ("container", "--container"),
+                 "zstd": ("zstd", "--zstd"), "levels": ("levels", "--levels"),
+                 "irradiance": ("no_irradiance", "--no-irradiance"), "skybox": ("skybox", "--skybox")}
+
+
+def _refuse_preset_decides(kind: str, preset: str) -> None:
+    """Usage error if an option the preset decides was given too: it would be ignored silently."""
     ctx = click.get_current_context()
-    for name, flag in options:
+    for field in STAGES[kind].preset_decides:
+        name, flag = _PRESET_FLAGS[field]
         if ctx.get_parameter_source(name) != click.core.ParameterSource.DEFAULT:
             click.echo(f"envbake: error: {flag} is decided by --preset {preset}; leave it out", err=True)
             sys.exit(2)
@@ -253,7 +260,7 @@ def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_co
 @click.option("--layout", type=click.Choice(["equirect", "hcross", "vcross", "hstrip", "vstrip", "cube"]),
               default=None, help="Source layout (cube: OpenEXR's N x 6N cube map); default: an EXR's envmap "
               "attribute, else the aspect ratio.")
-@click.option("--preset", type=click.Choice(["filament", "babylon"]), default=None,
+@click.option("--preset", type=click.Choice(list(STAGES["prefilter"].presets)), default=None,
               help="Write an engine's own IBL files instead. filament: DIR/<stem>_ibl.ktx (KTX1 cube, "
               "R11F_G11F_B10F, levels down to 16² at cmgen's roughness, irradiance SH in its 'sh' key) and "
               "DIR/<stem>_skybox.ktx, as cmgen --format=ktx --deploy=DIR writes them; load with "
@@ -272,9 +279,7 @@ def prefilter(source, output_dir, ndf, face_size, levels, method, samples, fmt, 
     from .hdri import read_early
 
     if preset is not None:  # the preset decides these: a value given too would be ignored silently
-        _refuse_preset_decides(preset, (("levels", "--levels"), ("fmt", "--format"), ("container", "--container"),
-                                        ("no_irradiance", "--no-irradiance"), ("skybox", "--skybox"),
-                                        ("zstd", "--zstd")))
+        _refuse_preset_decides("prefilter", preset)
     read_early(source)  # first: the decode overlaps the imports below
     from .prefilter import PrefilterOptions, prefilter as bake_prefilter
 

@@ -20,12 +20,13 @@ from typing import Callable
 
 import numpy as np
 
-from . import containers, formats, ktx2, memory, runtime
+from . import containers, formats, ktx2, runtime
 from .errors import EnvbakeError, OptionError
-from .fileio import StreamedFile, atomic_path, refuse_inputs
+from .fileio import StreamedFile, atomic_path
 from .formats import FORMATS
-from .hdri import Environment, read_hdri
+from .hdri import Environment
 from .options import CUBEMAP_DEFAULTS, CubemapOptions, check_cubemap as check_options
+from .stages import STAGES, open_input, source_path
 from .texture import Texture
 
 Progress = Callable[[int, int], None]  # (done, total) in work units
@@ -55,45 +56,52 @@ class CubemapResult:
 
 def cubemap(source, output, options: CubemapOptions = CUBEMAP_DEFAULTS,
             progress: Progress | None = None) -> CubemapResult:
-    """Read `source`, bake its cube map and write it to `output` (plus `output`.json)."""
+    """Read `source`, bake its cube map and write it to `output` (plus `output`.json); with a preset,
+    the engine's own files instead (envbake.presets.CUBEMAP_PRESETS)."""
     check_options(options)
+    stage = STAGES["cubemap"]
     if options.preset is not None:
-        return _cubemap_preset(source, output, options, progress)
+        preset = stage.presets[options.preset]
+        paths = preset_outputs(source_path(source), output, preset)
+        env = open_input(stage, source, options, list(paths.values()), preset.container, inf_value_for("rgba32f"))
+        n = options.face_size or env.face_size_hint
+        levels = bake(env, n, mips=preset.level_count(n) > 1, rotate=options.rotate, device=options.device,
+                      progress=progress)
+        _drop_pixels(env, source)
+        return _write_preset(env, levels, paths, preset, options)
     container = containers.container_for(output, options.container)
-    refuse_inputs([output, containers.sidecar_path(output)],
-                  [source.path if isinstance(source, Environment) else source])
-    memory.check_cubemap(source, options, container)  # before any work: refuse what cannot fit
-    runtime.open_early(options.device, ("hdri.cl", "cubemap.cl", "formats.cl"))
-    env = source if isinstance(source, Environment) else read_hdri(
-        source, options.layout, inf_value=inf_value_for(options.format), device=options.device)
+    env = open_input(stage, source, options, [output, containers.sidecar_path(output)], container,
+                     inf_value_for(options.format))
     n = options.face_size or env.face_size_hint
     # KTX2 and DDS store half texels as they are: level 0 can come from the kernel as half
     half = options.format == "rgba16f" and container != "exr"
-    bake_options = dict(mips=options.mips, rotate=options.rotate, device=options.device, progress=progress,
-                        half=half)
+    baking = CubeBake(env, n, mips=options.mips, rotate=options.rotate, device=options.device, progress=progress,
+                      half=half)
     if not (container == "ktx2" and options.zstd is None and half):
-        levels = bake(env, n, **bake_options)
+        levels = baking.levels()
         _drop_pixels(env, source)
         return write(env, levels, output, options)
-    # An uncompressed KTX2 file takes level 0's faces as the device finishes them, each on its way
-    # to the disk while the next bakes (0.06 s of a 1 s bake at 1024², where the sync would follow
-    # it), then level 1's, also made by the kernel.
-    count = int(math.log2(n)) + 1 if options.mips else 1
-    shapes = Texture("cube", [np.broadcast_to(np.float16(0), (6, n >> i, n >> i, 4)) for i in range(count)],
-                     options.format)
+    return _write_streamed(env, source, baking, output, options)
+
+
+def _write_streamed(env: Environment, source, baking: CubeBake, output, options: CubemapOptions) -> CubemapResult:
+    """An uncompressed KTX2 file takes level 0's faces as the device finishes them, each on its way
+    to the disk while the next bakes, then level 1's, also made by the kernel. Level 0 is baked
+    straight into the file's pages."""
+    shapes = Texture("cube", [np.broadcast_to(np.float16(0), (6, baking.face_size >> i, baking.face_size >> i, 4))
+                              for i in range(baking.count)], options.format)
     offsets = ktx2.level_offsets(shapes)
     with StreamedFile(output, size=ktx2.file_size(shapes)) as file:  # a disk without room: refused now
-        def put_face(level: int, face: int, texels: np.ndarray):
-            data = formats.encode(options.format, texels)
-            file.put(offsets[level] + face * data.nbytes, data)
-
-        def alloc(shape, dtype) -> np.ndarray:
-            # level 0 laid out in memory as in the file, so that its faces go to the disk directly
-            return file.buffer(shape, dtype, offsets[0])
-
-        levels = bake(env, n, on_face=put_face, alloc=alloc, **bake_options)
+        baking.level0 = file.buffer((6, baking.face_size, baking.face_size, 4), np.float16, offsets[0])
+        faces = baking.faces()
+        try:
+            for level, face, texels in faces:
+                data = formats.encode(options.format, texels)
+                file.put(offsets[level] + face * data.nbytes, data)
+        finally:
+            faces.close()  # a failure midway: the faces still queued land before the file goes
         _drop_pixels(env, source)
-        return write(env, levels, output, options, file=file)
+        return write(env, baking.result, output, options, file=file)
 
 
 def preset_outputs(source_path: Path, output, preset) -> dict[str, Path]:
@@ -108,32 +116,22 @@ def preset_outputs(source_path: Path, output, preset) -> dict[str, Path]:
     return {face: folder / name for face, name in preset.files(source_path.stem).items()}
 
 
-def _cubemap_preset(source, output, options: CubemapOptions, progress: Progress | None) -> CubemapResult:
-    """An engine's own cube files (envbake.presets.CUBEMAP_PRESETS): level 0 turned into the engine's
-    frame, one Radiance file per face. The six are renamed into place only once all are written, so
-    a failure leaves the folder as it was."""
+def _write_preset(env: Environment, levels: list[np.ndarray], paths: dict, preset, options: CubemapOptions
+                  ) -> CubemapResult:
+    """An engine's own cube files: level 0 turned into the engine's frame, one Radiance file per
+    face. The six are renamed into place only once all are written, so a failure leaves the
+    folder as it was."""
     from contextlib import ExitStack
 
-    from .presets import CUBEMAP_PRESETS, reframe
+    from .presets import reframe
 
-    preset = CUBEMAP_PRESETS[options.preset]
-    source_path = Path(source.path if isinstance(source, Environment) else source)
-    paths = preset_outputs(source_path, output, preset)
-    refuse_inputs(list(paths.values()), [source_path])
-    memory.check_cubemap(source, options, preset.container)
-    runtime.open_early(options.device, ("hdri.cl", "cubemap.cl", "formats.cl"))
-    env = source if isinstance(source, Environment) else read_hdri(
-        source, options.layout, inf_value=inf_value_for("rgba32f"), device=options.device)
-    n = options.face_size or env.face_size_hint
-    levels = bake(env, n, mips=preset.level_count(n) > 1, rotate=options.rotate, device=options.device,
-                  progress=progress)
-    _drop_pixels(env, source)
     faces = reframe(levels[0], preset.matrix())
     with ExitStack() as renames:
         for (face, path), texels in zip(paths.items(), faces):
             _write_radiance(path, renames.enter_context(atomic_path(path)), texels[..., :3])
-    manifest = {"kind": "cubemap", "preset": preset.name, "source": source_record(env), "face_size": n,
-                "format": preset.format, "files": {face: str(path) for face, path in paths.items()},
+    manifest = {"kind": "cubemap", "preset": preset.name, "source": source_record(env),
+                "face_size": int(levels[0].shape[1]), "format": preset.format,
+                "files": {face: str(path) for face, path in paths.items()},
                 "rotate_degrees": options.rotate, "loads_with": preset.loads_with}
     folder = next(iter(paths.values())).parent
     return CubemapResult(folder, Texture("cube", [faces], "rgba32f"), env, manifest)
@@ -180,92 +178,137 @@ def write(env: Environment, levels: list[np.ndarray], output, options: CubemapOp
 
 
 def bake(env: Environment, face_size: int, mips: bool = True, rotate: float = 0.0,
-         device: str | None = None, progress: Progress | None = None, half: bool = False,
-         on_face: Callable[[int, int, np.ndarray], None] | None = None,
-         alloc: Callable[[tuple, type], np.ndarray] | None = None) -> list[np.ndarray]:
+         device: str | None = None, progress: Progress | None = None, half: bool = False) -> list[np.ndarray]:
     """Cube levels (6, n, n, 4) float32 of `env`: level 0 of size `face_size`, then the mip chain.
     With `half`, level 0 comes back as float16, as a half format stores it (NaN -> 0, clamped to
-    +-65504); the mips are still made from its float32 texels. `on_face(level, face, texels)` is
-    called with each face of level 0 as soon as the device has it, in order, to write it out while
-    the rest bakes; with `half`, also with the faces of level 1 in half where the kernel makes them
-    (levels[1] is still float32). `alloc(shape, dtype)` gives the C-contiguous array the kernel
-    makes level 0 in (default: np.empty)."""
-    rt = runtime.get(device)
-    c, s = math.cos(math.radians(rotate)), math.sin(math.radians(rotate))
-    # Bake level 0 at a size where k stays small, then filter down to the size asked for.
-    k, n = _supersampling(env, face_size)
-    count = int(math.log2(face_size)) + 1 if mips else 1
-    total = count + int(math.log2(n // face_size))
-    done = 0
-    # Levels are host arrays the kernels write in place (no copies on a CPU device); `held` keeps
-    # every array a queued kernel may still touch alive until the last read-back.
-    # m = 0 tells the kernel the source is the equirect image; else it is a cube of face size m.
-    image = np.ascontiguousarray(env.equirect if env.equirect is not None else env.faces)
-    h, w = image.shape[:2] if env.equirect is not None else (0, 0)
-    m = 0 if env.equirect is not None else image.shape[1]
-    levels, held = [], [image]
-    if m == 0 and n >= LANES_MIN_FACE:
-        # eight texels of a row per work-item, in float8 lanes, two rows at a time with their level 1
-        top = n == face_size
+    +-65504); the mips are still made from its float32 texels."""
+    return CubeBake(env, face_size, mips, rotate, device, progress, half).levels()
+
+
+class CubeBake:
+    """One cube-map bake, for a writer that takes faces as the device finishes them:
+
+        baking = CubeBake(env, 512, half=True)
+        for level, face, texels in baking.faces(): ...   # level 0's faces, in order, as they land
+        baking.result                                    # the whole chain, as bake() returns it
+
+    With `half`, faces() also yields level 1's faces in half, which the kernel makes beside level 0
+    where it can (result[1] is still float32). `level0`: a C-contiguous (6, n, n, 4) array for the
+    kernel to make level 0 in (a file's pages), float16 with `half`."""
+
+    def __init__(self, env: Environment, face_size: int, mips: bool = True, rotate: float = 0.0,
+                 device: str | None = None, progress: Progress | None = None, half: bool = False):
+        self.env, self.face_size, self.half, self.progress = env, face_size, half, progress
+        self.rt = runtime.get(device)
+        self.cos, self.sin = math.cos(math.radians(rotate)), math.sin(math.radians(rotate))
+        # Bake level 0 at a size where k stays small, then filter down to the size asked for.
+        self.k, self.n = _supersampling(env, face_size)
+        self.count = int(math.log2(face_size)) + 1 if mips else 1
+        self.total = self.count + int(math.log2(self.n // face_size))
+        self.done = 0
+        self.level0: np.ndarray | None = None
+        self.result: list[np.ndarray] = []
+        # Levels are host arrays the kernels write in place (no copies on a CPU device); `held` keeps
+        # every array a queued kernel may still touch alive until the last read-back.
+        self.image = np.ascontiguousarray(env.equirect if env.equirect is not None else env.faces)
+        self.held = [self.image]
+
+    def levels(self) -> list[np.ndarray]:
+        for _ in self._run(stream=False):
+            pass
+        return self.result
+
+    def faces(self):
+        return self._run(stream=True)
+
+    def _run(self, stream: bool):
+        if self.env.equirect is not None and self.n >= LANES_MIN_FACE:
+            state = yield from self._level0_lanes(stream)
+        else:
+            state = self._level0_scalar()
+        if state is not None:
+            yield from self._chain(*state, stream)
+
+    def _step(self) -> None:
+        self.done += 1
+        if self.progress:
+            self.progress(self.done, self.total)
+
+    def _level0_scalar(self):
+        """Any source, one texel per work-item; m = 0 tells the kernel the source is the equirect
+        image, else it is a cube of face size m."""
+        rt, n, image = self.rt, self.n, self.image
+        h, w = image.shape[:2] if self.env.equirect is not None else (0, 0)
+        m = 0 if self.env.equirect is not None else image.shape[1]
+        level = np.empty((6, n, n, 4), np.float32)
+        out = rt.wrap(level, writable=True)
+        self.held.append(level)
+        rt.run("resample_to_cube", (n, n, 6), rt.wrap(image), np.int32(w), np.int32(h), np.int32(m),
+               np.int32(n), np.int32(self.k), np.float32(self.cos), np.float32(self.sin), out,
+               local_size=runtime.face_tile(n))
+        return level, out, n
+
+    def _level0_lanes(self, stream: bool):
+        """Equirect sources: eight texels of a row per work-item, in float8 lanes, two rows at a
+        time with their level 1 (in half too, for a streamed half file). Returns the chain's state
+        after level 1, or None when the chain is complete."""
+        rt, n, image = self.rt, self.n, self.image
+        top = n == self.face_size
         shape1 = (6, n // 2, n // 2, 4)
-        level = (alloc if top and alloc else np.empty)((6, n, n, 4), np.float16 if half and top else np.float32)
-        level1 = np.empty(shape1 if count > 1 or not top else (4,), np.float32)
-        # a half file's level 1 comes from the kernel too (no pass to convert it at the end)
-        level1_half = np.empty(shape1 if top and on_face and half and count > 1 else (4,), np.float16)
+        if top and self.level0 is not None:
+            level = self.level0
+        else:
+            level = np.empty((6, n, n, 4), np.float16 if self.half and top else np.float32)
+        level1 = np.empty(shape1 if self.count > 1 or not top else (4,), np.float32)
+        level1_half = np.empty(shape1 if top and stream and self.half and self.count > 1 else (4,), np.float16)
         out, out1, src = rt.wrap(level, writable=True), rt.wrap(level1, writable=True), rt.wrap(image)
         out1_half = rt.wrap(level1_half, writable=True)
-        held += [level, level1, level1_half]
-        mip1 = (1 if level1.ndim == 4 else 0) | (2 if level1_half.ndim == 4 else 0)
+        self.held += [level, level1, level1_half]
+        makes = (1 if level1.ndim == 4 else 0) | (2 if level1_half.ndim == 4 else 0)  # the kernel's level-1 outputs
         reads = []
         for face in range(6):  # a launch a face, each read back before the next bakes
-            rt.run("resample_equirect8", (n // 8, n // 2, 1), src, np.int32(w), np.int32(h), np.int32(n),
-                   np.int32(k), np.float32(c), np.float32(s), out, np.int32(level.dtype == np.float16), out1,
-                   out1_half, np.int32(mip1), np.int32(face), local_size=(min(8, n // 8), 8, 1))
-            if top and on_face:
+            rt.run("resample_equirect8", (n // 8, n // 2, 1), src, np.int32(image.shape[1]),
+                   np.int32(image.shape[0]), np.int32(n), np.int32(self.k), np.float32(self.cos),
+                   np.float32(self.sin), out, np.int32(level.dtype == np.float16), out1, out1_half,
+                   np.int32(makes), np.int32(face), local_size=(min(8, n // 8), 8, 1))
+            if top and stream:
                 reads.append(rt.read(out, level[face], offset=face * level[face].nbytes))
         try:
             for face, read in enumerate(reads):
                 read.wait()
-                on_face(0, face, level[face])
-            if mip1 & 2:
+                yield 0, face, level[face]
+            if makes & 2:
                 rt.to_host(out1_half, out=level1_half)
                 for face in range(6):
-                    on_face(1, face, level1_half[face])
-        except BaseException:
-            rt.finish()  # the faces still queued write into `held`: let them land before it goes
+                    yield 1, face, level1_half[face]
+        except BaseException:  # the consumer failed or stopped: let the queued faces land in `held` first
+            rt.finish()
             raise
         if top:
-            levels.append(rt.to_host(out, out=level))
-            on_face = None  # told
-        done += 1
-        if progress:
-            progress(done, total)
-        if len(levels) == count:
-            return levels
-        level, out, n = level1, out1, n // 2
-    else:
-        level = np.empty((6, n, n, 4), np.float32)
-        out = rt.wrap(level, writable=True)
-        held.append(level)
-        rt.run("resample_to_cube", (n, n, 6), rt.wrap(image), np.int32(w), np.int32(h), np.int32(m),
-               np.int32(n), np.int32(k), np.float32(c), np.float32(s), out, local_size=runtime.face_tile(n))
-    while True:
-        if n <= face_size:
-            levels.append(rt.to_host(out, out=level))
-            if on_face and len(levels) == 1:
-                for face in range(6):
-                    on_face(0, face, levels[0][face])
-        done += 1
-        if progress:
-            progress(done, total)
-        if len(levels) == count:
-            return levels
-        level = np.empty((6, n // 2, n // 2, 4), np.float32)
-        next_out = rt.wrap(level, writable=True)
-        held.append(level)
-        rt.run("cube_downsample", (n // 2, n // 2, 1), out, np.int32(n), next_out,
-               local_size=runtime.face_tile(n // 2))
-        out, n = next_out, n // 2
+            self.result.append(rt.to_host(out, out=level))
+        self._step()
+        if len(self.result) == self.count:
+            return None
+        return level1, out1, n // 2
+
+    def _chain(self, level: np.ndarray, out, n: int, stream: bool):
+        """Read back the levels at or below face_size, halving with cube_downsample until done."""
+        rt = self.rt
+        while True:
+            if n <= self.face_size:
+                self.result.append(rt.to_host(out, out=level))
+                if stream and len(self.result) == 1:
+                    for face in range(6):
+                        yield 0, face, self.result[0][face]
+            self._step()
+            if len(self.result) == self.count:
+                return
+            level = np.empty((6, n // 2, n // 2, 4), np.float32)
+            next_out = rt.wrap(level, writable=True)
+            self.held.append(level)
+            rt.run("cube_downsample", (n // 2, n // 2, 1), out, np.int32(n), next_out,
+                   local_size=runtime.face_tile(n // 2))
+            out, n = next_out, n // 2
 
 
 def _supersampling(env: Environment, face_size: int) -> tuple[int, int]:

@@ -24,8 +24,9 @@ from typing import Callable
 
 import numpy as np
 
-from . import containers, memory, runtime
+from . import containers, runtime
 from .options import GEOMETRIES, LUT_DEFAULTS, NDFS, LutOptions, check_lut as check_options
+from .stages import STAGES, open_input
 from .texture import Texture
 
 Progress = Callable[[int, int], None]  # (done, total) in row bands
@@ -39,9 +40,9 @@ class LutResult:
 
 def lut(output, options: LutOptions = LUT_DEFAULTS, progress: Progress | None = None) -> LutResult:
     """Bake the BRDF LUT and write it to `output` (plus `output`.json describing axes and channels)."""
-    containers.container_for(output, options.container)  # a bad extension fails before the bake
+    container = containers.container_for(output, options.container)  # a bad extension fails before the bake
     check_options(options)
-    memory.check_lut(output, options)  # before any work: refuse what cannot fit
+    open_input(STAGES["lut"], None, options, [output], container)
     table = bake(options, progress)
     texture = Texture("2d", [table], options.format)  # the KTX2 writer records KTXorientation "rd"
     manifest = describe(options)

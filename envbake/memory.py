@@ -1,7 +1,9 @@
 """memory: each bake's peak memory, estimated before any work, and the one-line refusal when it cannot fit.
 
-    estimate = memory.cubemap_estimate(source, options)   # an Estimate: named parts in bytes
-    memory.check(estimate, "sky.exr", options.max_memory)  # MemoryLimitError (exit 1) if it cannot fit
+    estimate = memory.cubemap_estimate(header, options, "ktx2")   # an Estimate: named parts in bytes
+    memory.check(estimate, "sky.exr", options.max_memory, at)   # MemoryLimitError (exit 1) if it cannot fit
+
+envbake.stages names each stage's estimate and the option that sizes it, and runs the check.
 
 An estimate is a small model of the process's peak resident memory: a baseline (the interpreter,
 numpy, OpenImageIO, pyopencl and the PoCL device) plus named buffers, each so many bytes per texel,
@@ -166,7 +168,7 @@ def cubemap_estimate(header: ImageHeader, options, container: str) -> Estimate:
     return Estimate("cubemap", "--size", n, parts)
 
 
-def prefilter_estimate(header: ImageHeader, options) -> Estimate:
+def prefilter_estimate(header: ImageHeader, options, container: str | None = None) -> Estimate:
     n = options.face_size
     per_texel = PREFILTER_FIS if options.method == "fis" else PREFILTER_AUTO
     parts = _source_parts(header)
@@ -181,6 +183,7 @@ def lut_estimate(options) -> Estimate:
 
 
 def sdf_estimate(dims, triangles: int, resolution: int) -> Estimate:
+    """`dims`: the grid's voxels (nx, ny, nz); `resolution` the --resolution it is named by."""
     voxels = dims[0] * dims[1] * dims[2]
     return Estimate("sdf", "--resolution", resolution,
                     {"baseline": BASELINE + MESH_LIBRARIES, "mesh and BVH": triangles * SDF_TRIANGLE,
@@ -311,72 +314,28 @@ def size_text(n: float) -> str:
     return f"{n / GiB:.1f} GiB" if n >= GiB else f"{n / MiB:.0f} MiB"
 
 
-# -- the stages' checks ---------------------------------------------------------------------------
+# -- what the stages' checks read ------------------------------------------------------------------
+# envbake.stages checks each bake against this model before it starts (stages.check_memory).
 
-def _header_of(source) -> ImageHeader | None:
+def header_of(source) -> ImageHeader | None:
+    """The header an HDRI stage's estimate reads: from the file, or from an Environment already read
+    (whose pixels are held as float)."""
     if isinstance(source, (str, os.PathLike)):
         return read_header(source)
-    cube = source.layout == "cube"  # an Environment already read: its pixels are held
+    cube = source.layout == "cube"
     return ImageHeader(source.width, source.height, "float", cube, 0)
 
 
-def check_cubemap(source, options, container: str) -> None:
-    """Before a cube-map bake of `source` (a path or an Environment): MemoryLimitError if it cannot fit."""
-    from dataclasses import replace
+@dataclass(frozen=True)
+class MeshBound:
+    """A mesh not yet read, for an estimate before its bake: its triangle count, and a grid of
+    --resolution³ voxels (a cubic mesh's), or --max-voxels with --voxel-size."""
+    triangles: int
 
-    header = _header_of(source)
-    if header is None:
-        return
-    def at(n):
-        return cubemap_estimate(header, replace(options, face_size=n), container)
-    estimate = cubemap_estimate(header, options, container)
-    check(estimate, _name(source), options.max_memory, at, 1, power_of_two=True)
-
-
-def check_prefilter(source, options) -> None:
-    from dataclasses import replace
-
-    header = _header_of(source)
-    if header is None:
-        return
-    def at(n):
-        return prefilter_estimate(header, replace(options, face_size=n))
-    smallest = 32 if options.preset is not None else 8
-    check(at(options.face_size), _name(source), options.max_memory, at, smallest, power_of_two=True)
-
-
-def check_lut(output, options) -> None:
-    from dataclasses import replace
-
-    def at(n):
-        return lut_estimate(replace(options, size=n))
-    check(at(options.size), output, options.max_memory, at, 1)
-
-
-def _name(source) -> str:
-    return str(source) if isinstance(source, (str, os.PathLike)) else source.path
-
-
-def job_estimate(kind: str, inputs: list, output: str, options, root: Path) -> int:
-    """Bytes a build's bake is estimated to peak at, before it starts (envbake build's scheduling).
-    An sdf's grid is not known before its mesh is read: its bound is --resolution³ voxels (the
-    voxel count of a cubic mesh), or --max-voxels with --voxel-size."""
-    if kind == "lut":
-        return lut_estimate(options).total
-    header_path = Path(root) / inputs[0]
-    if kind == "sdf":
+    def dims(self, options) -> tuple[int, int, int]:
         n = options.resolution
-        dims = (n, n, n) if options.voxel_size is None else (options.max_voxels, 1, 1)
-        return sdf_estimate(dims, mesh_triangles(header_path), n).total
-    header = read_header(header_path)
-    if header is None:
-        return 0  # the bake reports the file
-    if kind == "prefilter":
-        return prefilter_estimate(header, options).total
-    from .containers import container_for
+        return (n, n, n) if options.voxel_size is None else (options.max_voxels, 1, 1)
 
-    try:
-        container = container_for(output, options.container)
-    except EnvbakeError:
-        return 0
-    return cubemap_estimate(header, options, "hdr" if options.preset else container).total
+
+def source_name(source) -> str:
+    return str(source) if isinstance(source, (str, os.PathLike)) else source.path

@@ -41,13 +41,11 @@ from typing import Callable
 
 import numpy as np
 
-from . import __version__, containers, memory, runtime
-from .cubemap import CubemapOptions, bake, inf_value_for, source_record, to_format_channels
-from .cubemap import write as write_cubemap
-from .fileio import refuse_inputs, write_json
-from .errors import OptionError
-from .hdri import Environment, read_hdri
-from .options import PREFILTER_DEFAULTS, PrefilterOptions, check_prefilter as check_options, prefilter_files
+from . import ibl_writers, runtime
+from .cubemap import bake, inf_value_for
+from .fileio import write_json
+from .options import PREFILTER_DEFAULTS, PrefilterOptions, check_prefilter as check_options
+from .stages import STAGES, open_input, source_path
 from .texture import Texture
 
 log = logging.getLogger("envbake")
@@ -85,119 +83,72 @@ class PrefilterResult:
 def prefilter(source, output_dir=None, options: PrefilterOptions = PREFILTER_DEFAULTS,
               progress: Progress | None = None) -> PrefilterResult:
     """Read `source` (a path or an Environment) and write its prefiltered IBL set into `output_dir`
-    (default `<stem>_ibl`): specular.<ext>, irradiance.<ext>, skybox.<ext> with `skybox`, manifest.json."""
+    (default `<stem>_ibl`): specular.<ext>, irradiance.<ext>, skybox.<ext> with `skybox`, manifest.json;
+    with a preset, the engine's own files instead (envbake.presets.PRESETS, envbake.ibl_writers)."""
     levels_count = check_options(options)
-    source_path = Path(source.path if isinstance(source, Environment) else source)
-    if options.preset is not None:
-        return _prefilter_preset(source, source_path, output_dir, options, progress)
-    out_dir = Path(output_dir) if output_dir is not None else Path(f"{source_path.stem}_ibl")
-    ext = "." + options.container
-    refuse_inputs(prefilter_files(out_dir, options.container), [source_path])
-    if out_dir.exists() and not out_dir.is_dir():
-        raise OptionError(f"{out_dir}: is a file; prefilter writes a folder")
-    memory.check_prefilter(source, options)  # before any work: refuse what cannot fit
-    runtime.open_early(options.device, ("hdri.cl", "cubemap.cl", "prefilter.cl", "formats.cl"))
-    env = source if isinstance(source, Environment) else read_hdri(
-        source, options.layout, inf_value=inf_value_for(options.format), device=options.device)
-    total = levels_count + 3
-    step = _Steps(progress, total)
-
+    stage = STAGES["prefilter"]
+    preset = stage.presets[options.preset] if options.preset is not None else None
+    if preset is None:
+        paths = ibl_writers.folder_outputs(source_path(source), output_dir, options.container)
+        roughness = [roughness_of(k, levels_count) for k in range(levels_count)]
+    else:
+        paths = ibl_writers.preset_outputs(source_path(source), output_dir, preset)
+        roughness = preset.roughness(options.face_size)
+    # an engine's files hold at most float11's range
+    inf_format = options.format if preset is None else "b10g11r11"
+    env = open_input(stage, source, options, list(paths.values()), inf_value=inf_value_for(inf_format))
+    step = _Steps(progress, len(roughness) + (2 if preset else 3))
     chain = bake(env, options.face_size, mips=True, rotate=options.rotate, device=options.device)
     step()
     split = split_sun(chain[0], device=options.device)
-    specular = bake_specular(chain, options.ndf, levels_count, options.samples, options.device,
-                             split=split, progress=lambda done, total: step(), method=options.method)
-    textures = {"specular": Texture("cube", [to_format_channels(lv, options.format) for lv in specular],
-                                    options.format)}
-    if options.irradiance:
-        textures["irradiance"] = Texture("cube", [to_format_channels(
-            bake_irradiance(chain, options.device, split=split), options.format)], options.format)
-    sh = project_sh9(chain[0], options.device)  # level 0: a mip moves a 3e4 sun off its place (0.8 % of DC)
-    step()
-
-    paths = {}
-    for name, texture in textures.items():
-        paths[name] = containers.write(out_dir / f"{name}{ext}", texture, container=options.container,
-                                       zstd=options.zstd)
-    if options.skybox:
-        sky = write_cubemap(env, chain, out_dir / f"skybox{ext}", CubemapOptions(
-            face_size=options.face_size, format=options.format, rotate=options.rotate,
-            container=options.container, zstd=options.zstd, device=options.device))
-        paths["skybox"] = sky.path
-        textures["skybox"] = sky.texture
-    manifest = _manifest(env, options, levels_count, paths, sh)
-    paths["manifest"] = write_json(out_dir / "manifest.json", manifest)
-    step()
-    log.debug("prefilter: wrote %s", ", ".join(str(p) for p in paths.values()))
-    return PrefilterResult(paths, textures, manifest, sh)
-
-
-def preset_outputs(source_path: Path, output, preset) -> dict[str, Path]:
-    """The files an engine preset writes: Filament's into the folder `output` (default <stem>_ibl),
-    Babylon's one .env file `output` (default <stem>.env)."""
-    stem = source_path.stem
-    if preset.container == "env":
-        path = Path(output) if output is not None else Path(f"{stem}.env")
-        if path.suffix.lower() != ".env":
-            raise OptionError(f"{path}: --preset babylon writes one .env file; name the output NAME.env")
-        return {"env": path}
-    folder = Path(output) if output is not None else Path(f"{stem}_ibl")
-    if folder.exists() and not folder.is_dir():
-        raise OptionError(f"{folder}: is a file; --preset {preset.name} writes a folder")
-    return {role: folder / name for role, name in preset.files(stem).items()}
-
-
-def _prefilter_preset(source, source_path: Path, output, options: PrefilterOptions,
-                      progress: Progress | None) -> PrefilterResult:
-    """An engine's IBL files: specular levels at the engine's roughness, every cube turned into the
-    engine's frame, the irradiance SH in its convention (envbake.presets)."""
-    from .presets import PRESETS, reframe
-
-    preset = PRESETS[options.preset]
-    paths = preset_outputs(source_path, output, preset)
-    refuse_inputs(list(paths.values()), [source_path])
-    memory.check_prefilter(source, options)
-    runtime.open_early(options.device, ("hdri.cl", "cubemap.cl", "prefilter.cl", "formats.cl"))
-    env = source if isinstance(source, Environment) else read_hdri(
-        source, options.layout, inf_value=inf_value_for("b10g11r11"), device=options.device)
-    roughness = preset.roughness(options.face_size)
-    step = _Steps(progress, len(roughness) + 2)
-    chain = bake(env, options.face_size, mips=True, rotate=options.rotate, device=options.device)
-    step()
-    specular = bake_specular(chain, options.ndf, samples=options.samples, device=options.device,
+    specular = bake_specular(chain, options.ndf, samples=options.samples, device=options.device, split=split,
                              progress=lambda done, total: step(), method=options.method, roughness=roughness)
+    if preset is not None:
+        return _write_preset(preset, paths, specular, roughness, options, step)
+    irradiance = bake_irradiance(chain, options.device, split=split) if options.irradiance else None
+    sh = project_sh9(chain[0], options.device)  # level 0: a mip holds a sun spread over its neighbours
+    step()
+    written = ibl_writers.write_folder(paths, env, chain, specular, irradiance, options)
+    manifest = ibl_writers.folder_manifest(env, options, written.paths, level_records(options, levels_count),
+                                           IRRADIANCE_SIZE, {"basis": SH9_BASIS, **sh})
+    written.paths["manifest"] = write_json(paths["manifest"], manifest)
+    step()
+    log.debug("prefilter: wrote %s", ", ".join(str(p) for p in written.paths.values()))
+    return PrefilterResult(written.paths, written.textures, manifest, sh)
+
+
+def _write_preset(preset, paths: dict, specular: list[np.ndarray], roughness: list[float],
+                  options: PrefilterOptions, step) -> PrefilterResult:
+    """An engine's IBL files: every cube turned into the engine's frame, the irradiance SH (of level
+    0 in that frame, so its coefficients are too) in the engine's convention."""
+    from .presets import reframe
+
     frame = preset.matrix()
     specular = [reframe(level, frame) for level in specular]
-    sh = project_sh9(specular[0], options.device)  # level 0 in the engine's frame: its coefficients are too
-    if preset.container == "ktx1":
-        from . import ktx1
-
-        texture = Texture("cube", [level[..., :3] for level in specular], preset.format,
-                          metadata={"sh": filament_sh_text(sh["irradiance"])})
-        ktx1.write(paths["specular"], texture)
-        ktx1.write(paths["skybox"], Texture("cube", texture.levels[:1], preset.format))
-    else:
-        from . import babylon_env
-
-        texture = Texture("cube", specular, "rgba32f")
-        babylon_env.write(paths["env"], texture, sh["irradiance"])
+    sh = project_sh9(specular[0], options.device)
+    texture = ibl_writers.write_preset(preset, paths, specular, sh["irradiance"])
     step()
     manifest = {"preset": preset.name, "files": {k: str(v) for k, v in paths.items()},
                 "roughness": roughness, "sh9": {"basis": SH9_BASIS, "frame": "engine", **sh}}
     return PrefilterResult(paths, {"specular": texture}, manifest, sh)
 
 
-# Filament's shader evaluates irradiance (E/π) as max(0, Σ sh_i · {1, y, z, x, yx, yz, 3z² - 1, zx, x² - y²}):
-# cmgen stores the SH coefficients with the basis constants folded in.
-FILAMENT_SH_SCALE = (0.282095, 0.488603, 0.488603, 0.488603, 1.092548, 1.092548, 0.315392, 1.092548, 0.546274)
-
-
-def filament_sh_text(irradiance) -> str:
-    """The 'sh' value cmgen writes: 9 lines 'r g b', 6 significant digits, Filament's pre-scaled basis."""
-    lines = []
-    for scale, rgb in zip(FILAMENT_SH_SCALE, irradiance):
-        lines.append(" ".join(f"{scale * c:g}" for c in rgb))
-    return "\n".join(lines) + "\n"
+def level_records(options: PrefilterOptions, levels: int) -> list[dict]:
+    """The manifest's record of each specular level: size, roughness and how it was filtered."""
+    n = options.face_size
+    records = []
+    for k in range(levels):
+        r = roughness_of(k, levels)
+        entry = {"level": k, "size": n >> k, "roughness": r, "alpha": r * r, "method": "mirror"}
+        if k:
+            plan = _plan_level(k, n >> k, r * r, options.samples, n, options.method, options.ndf)
+            details = {"fis": {"samples": plan.samples}, "exact": {"source_mip_size": plan.mip_size},
+                       "window": {"source_mip_size": plan.mip_size, "cap_radians": plan.radius},
+                       "cascade": {"scales": [{"mip_size": m, "cap_radians": r, "output_size": size}
+                                               for m, r, size in plan.scales]}}
+            entry.update({"method": plan.method, **details[plan.method]})
+        records.append(entry)
+    return records
 
 
 # ---------------------------------------------------------------------------------------------
@@ -603,36 +554,3 @@ class _Steps:
         self.done += 1
         if self.progress:
             self.progress(min(self.done, self.total), self.total)
-
-
-def _manifest(env: Environment, options: PrefilterOptions, levels: int, paths: dict, sh: dict) -> dict:
-    n = options.face_size
-    spec = {"file": paths["specular"].name, "format": options.format, "ndf": options.ndf, "face_size": n,
-            "samples": options.samples, "container": options.container,
-            "levels": []}
-    for k in range(levels):
-        r = roughness_of(k, levels)
-        entry = {"level": k, "size": n >> k, "roughness": r, "alpha": r * r, "method": "mirror"}
-        if k:
-            plan = _plan_level(k, n >> k, r * r, options.samples, n, options.method, options.ndf)
-            details = {"fis": {"samples": plan.samples}, "exact": {"source_mip_size": plan.mip_size},
-                       "window": {"source_mip_size": plan.mip_size, "cap_radians": plan.radius},
-                       "cascade": {"scales": [{"mip_size": m, "cap_radians": r, "output_size": size}
-                                               for m, r, size in plan.scales]}}
-            entry.update({"method": plan.method, **details[plan.method]})
-        spec["levels"].append(entry)
-    manifest = {
-        "envbake_version": __version__,
-        "kind": "ibl",
-        "source": source_record(env),
-        "conventions": containers.CONVENTIONS,
-        "rotate_degrees": options.rotate,
-        "specular": spec,
-    }
-    if "irradiance" in paths:
-        manifest["irradiance"] = {"file": paths["irradiance"].name, "format": options.format,
-                                  "face_size": IRRADIANCE_SIZE, "value": "E/pi"}
-    if "skybox" in paths:
-        manifest["skybox"] = {"file": paths["skybox"].name, "format": options.format, "face_size": n}
-    manifest["sh9"] = {"basis": SH9_BASIS, **sh}
-    return manifest

@@ -26,14 +26,15 @@ from typing import Callable
 
 import numpy as np
 
-from . import __version__, memory, runtime
+from . import __version__, runtime
 from .bvh import Bvh, build_bvh  # noqa: F401  (Bvh: part of this module's API)
 from .containers import container_for, sidecar_path
 from .errors import InputError, OptionError
-from .fileio import refuse_inputs, write_bytes, write_json
+from .fileio import write_bytes, write_json
 from .formats import encode
-from .mesh import Mesh, load_mesh
+from .mesh import Mesh, load_mesh  # noqa: F401  (load_mesh: part of this module's API)
 from .options import SDF_CONTAINERS, SDF_DEFAULTS, SdfOptions, check_sdf as check_options
+from .stages import STAGES, check_memory, open_input
 from .texture import Texture
 
 log = logging.getLogger("envbake")
@@ -81,13 +82,12 @@ class SdfResult:
 def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = None) -> SdfResult:
     """Load `mesh_path`, bake its signed distance volume and write it to `output` plus `output`.json."""
     check_options(options)
+    stage = STAGES["sdf"]
     container = container_for(output, options.container, SDF_CONTAINERS)
-    if not isinstance(mesh_path, Mesh):
-        refuse_inputs([output, sidecar_path(output)], [mesh_path])
-    runtime.open_early(options.device, ("bvh.cl", "sdf.cl", "formats.cl"))
-    mesh = mesh_path if isinstance(mesh_path, Mesh) else load_mesh(mesh_path)
+    mesh = open_input(stage, mesh_path, options, [output, sidecar_path(output)], container)
     grid = grid_for(mesh, options)  # a grid too large is refused before the mesh is reported
-    _check_memory(mesh, grid, options)
+    check_memory(stage, MeshExtent(np.array([grid.bounds_min, grid.bounds_max]), len(mesh.faces)), options,
+                 container, mesh.name)
 
     def describe():  # once the BVH is built: the mesh's topology is found on a thread meanwhile
         report = mesh.report
@@ -227,19 +227,15 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
     return volume, grid
 
 
-def _check_memory(mesh: Mesh, grid: Grid, options: SdfOptions) -> None:
-    """MemoryLimitError before the bake when the volume cannot fit, naming the --resolution that does."""
-    from dataclasses import replace
+@dataclass(frozen=True)
+class MeshExtent:
+    """What the memory model reads of a mesh read: its bounds and triangle count (stages.check_memory)."""
+    bounds: np.ndarray   # (2, 3): the bounds' min and max corners
+    triangles: int
 
-    bounds = np.array([grid.bounds_min, grid.bounds_max])
-    triangles = len(mesh.faces)
+    def dims(self, options: SdfOptions) -> tuple[int, int, int]:
+        return make_grid(self.bounds, options).dims
 
-    def at(resolution):
-        dims = make_grid(bounds, replace(options, resolution=resolution, voxel_size=None)).dims
-        return memory.sdf_estimate(dims, triangles, resolution)
-
-    estimate = memory.sdf_estimate(grid.dims, triangles, max(grid.dims))
-    memory.check(estimate, mesh.name, options.max_memory, at, 2 * options.padding + 1)
 
 @dataclass(frozen=True)
 class _Tile:

@@ -291,9 +291,9 @@ def test_float8_kernel_level0_half_and_level1(n):
     rt.run("cube_downsample", (n // 2, n // 2, 1), rt.to_device(floats[0]), np.int32(n), level1)
     np.testing.assert_allclose(floats[1], rt.to_host(level1, (6, n // 2, n // 2, 4)), rtol=1e-6)
     # handed out a face at a time (a streamed file), level 1 comes as the half bits of its float32
-    faces = {}
-    streamed = cubemap.bake(env, n, half=True, on_face=lambda level, face, texels: faces.setdefault(
-        (level, face), texels.copy()))
+    baking = cubemap.CubeBake(env, n, half=True)
+    faces = {(level, face): texels.copy() for level, face, texels in baking.faces()}
+    streamed = baking.result
     assert sorted(faces) == [(level, face) for level in (0, 1) for face in range(6)]
     for face in range(6):
         np.testing.assert_array_equal(faces[0, face].view(np.uint16), halves[0][face].view(np.uint16))
@@ -320,16 +320,15 @@ def test_streamed_ktx2_failing_midway_leaves_the_old_file(tmp_path, monkeypatch)
     src = write_image(tmp_path / "sky.exr", direction_coded(256))
     out = tmp_path / "sky.ktx2"
     out.write_bytes(b"the previous bake")
-    real_bake = cubemap.bake
+    real_faces = cubemap.CubeBake.faces
 
-    def failing_bake(*args, on_face=None, **kw):
-        def two_faces(level, face, texels):
+    def failing_faces(self):
+        for level, face, texels in real_faces(self):
             if face == 2:
                 raise RuntimeError("device lost")
-            on_face(level, face, texels)
-        return real_bake(*args, on_face=two_faces, **kw)
+            yield level, face, texels
 
-    monkeypatch.setattr(cubemap, "bake", failing_bake)
+    monkeypatch.setattr(cubemap.CubeBake, "faces", failing_faces)
     with pytest.raises(RuntimeError, match="device lost"):
         cubemap.cubemap(src, out, CubemapOptions(face_size=64))
     assert out.read_bytes() == b"the previous bake"

@@ -11,18 +11,13 @@ from pathlib import Path
 import tomllib
 
 from .. import options as stage_options
+from ..stages import STAGES
 from ..errors import EnvbakeError, OptionError
 from ..fileio import identities
 
-# kind -> (stage module, its bake function, options class and check in envbake.options, takes one
-# input file per job). Only workers import the stage modules: reading the manifest needs no numpy.
-KINDS = {
-    "cubemap": ("envbake.cubemap", "cubemap", "CubemapOptions", "check_cubemap", True),
-    "prefilter": ("envbake.prefilter", "prefilter", "PrefilterOptions", "check_prefilter", True),
-    "lut": ("envbake.lut", "lut", "LutOptions", "check_lut", False),
-    "sdf": ("envbake.sdf", "sdf", "SdfOptions", "check_sdf", True),
-}
-RESERVED_KEYS = ("kind", "inputs", "output")
+# The kinds a manifest may name: envbake.stages' table (read here without loading the stages, which
+# import numpy: only workers do).
+KINDS = {name: stage for name, stage in STAGES.items() if stage.buildable}
 RESERVED_KEYS = ("kind", "inputs", "output")
 
 
@@ -119,9 +114,7 @@ def _written_paths(root: Path, job: Job) -> list[Path]:
     target = root / job.output
     preset = getattr(job.options, "preset", None)
     if preset is not None:
-        from ..presets import CUBEMAP_PRESETS, PRESETS
-
-        engine = (CUBEMAP_PRESETS if job.kind == "cubemap" else PRESETS)[preset]
+        engine = KINDS[job.kind].presets[preset]
         stem = Path(job.inputs[0]).stem if job.inputs else ""
         return [target] if engine.container == "env" else [target, *(target / name for name in engine.files(stem).values())]
     if job.kind == "prefilter":
@@ -169,16 +162,16 @@ def _bake_jobs(root: Path, table: dict, where, line: int, device: str | None) ->
         known = ", ".join(KINDS)
         raise ManifestError(f"{where('kind')}: unknown kind {kind!r} (kinds: {known})" if kind is not None
                             else f"{where()}: the bake has no kind (kinds: {known})")
-    _, _, class_name, check_name, takes_input = KINDS[kind]
-    options = _make_options(getattr(stage_options, class_name), kind, table, where, device)
+    stage = KINDS[kind]
+    options = _make_options(stage.options, kind, table, where, device)
     try:
-        getattr(stage_options, check_name)(options)
+        stage.check(options)
     except OptionError as exc:
         raise ManifestError(f"{where()}: {kind}: {exc}") from None
     output = table.get("output")
     if not isinstance(output, str) or not output:
         raise ManifestError(f"{where('output')}: the bake needs an output path (a string)")
-    if not takes_input:
+    if not stage.takes_input:
         if "inputs" in table:
             raise ManifestError(f"{where('inputs')}: kind '{kind}' takes no inputs")
         return [Job(kind, [], _expand_output(output, None, where), line, options)]

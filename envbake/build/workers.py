@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import importlib
 import logging
 import os
 import shutil
@@ -101,9 +100,10 @@ class _MemorySchedule:
 
     def __init__(self, root: Path, jobs: list[Job], max_memory: int | None, count: int):
         from .. import memory
+        from ..stages import job_estimate
 
         self.allowed, self.how = memory.budget(max_memory)
-        self.estimates = {id(j): memory.job_estimate(j.kind, j.inputs, j.output, j.options, root) for j in jobs}
+        self.estimates = {id(j): job_estimate(j.kind, j.inputs, j.output, j.options, root) for j in jobs}
         self.count = count
         self.size_text = memory.size_text
         self.warned = False
@@ -223,10 +223,8 @@ def _die_with_parent() -> None:
 def bake_one(kind: str, inputs: list[str], output: str, options) -> str | None:
     """Run one bake (relative inputs read from the working directory); None, or its error message.
     Both executors call it: the local pool's workers and the cluster's tasks (cluster.py)."""
-    module_name, function, _, _, _ = KINDS[kind]
     try:
-        bake = getattr(importlib.import_module(module_name), function)
-        bake(*inputs, output, options)
+        KINDS[kind].function()(*inputs, output, options)
         _pause_for_tests(output)
         return None
     except EnvbakeError as exc:
