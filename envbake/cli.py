@@ -15,8 +15,8 @@ import threading
 from contextlib import contextmanager
 from pathlib import Path
 
-# Before numpy loads: the command does no BLAS work, and OpenBLAS's worker threads spin for about
-# 0.1 s of a core after start-up, the core the EXR decode and the device set-up want.
+# Before numpy loads: the command does no BLAS work, and OpenBLAS's worker threads spin on a core
+# after start-up, the core the EXR decode and the device set-up want.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import click

@@ -33,10 +33,9 @@ Progress = Callable[[int, int], None]  # (done, total) in work units
 
 
 # Lookups per source pixel across a texel's footprint, for footprints of up to DENSITY_FOOTPRINT
-# source pixels: measured 99th percentile 0.9 % on forest.exr at 256² from 1024 × 512 (2.0: 2.7 %,
-# over the 2 % bar). Larger footprints need fewer per pixel (the error lives at the footprint's
-# edge, a shrinking share of it): density × sqrt(DENSITY_FOOTPRINT / footprint); forest at 256²
-# from 2048 × 1024 (pixel-doubled): 99th percentile 0.79 % with 7 × 7 lookups, 0.36 % with 4 × 25.
+# source pixels: the fewest that keep the 99th-percentile error under the 2 % bar on the test HDRIs
+# (docs/benchmarks.md, "Where the constants come from"). Larger footprints need fewer per pixel (the
+# error lives at the footprint's edge, a shrinking share of it): density × sqrt(DENSITY_FOOTPRINT / footprint).
 SUPERSAMPLE_DENSITY = 3.5
 DENSITY_FOOTPRINT = 1.3
 MAX_SUPERSAMPLE = 8  # lookups per texel side; beyond this, bake at twice the size and filter down

@@ -35,8 +35,8 @@ BASELINE = 138 * MiB        # python, numpy, pyopencl and the PoCL CPU device, d
 IMAGE_LIBRARIES = 40 * MiB  # OpenImageIO and OpenEXR, loaded by the HDRI stages
 MESH_LIBRARIES = 2 * MiB    # what the mesh readers add (sdf of spot.obj, 5856 triangles, at N = 64)
 # Address space a process reserves beyond its resident peak (libraries mapped but not read, thread
-# stacks, malloc arenas; the CLI's command thread has its own arena): RLIMIT_AS counts it. Measured
-# VmPeak - VmHWM: 665-777 MiB on 2 cores (lut --size 8 ... 4096).
+# stacks, malloc arenas; the CLI's command thread has its own arena): RLIMIT_AS counts it
+# (VmPeak - VmHWM, docs/limits.md).
 ADDRESS_SLACK = 800 * MiB
 
 # HDRI source, per source pixel: the file's bytes (hashed), the decoded RGB (half or float), the

@@ -2,7 +2,7 @@
 
 `envbake build` reads a manifest of bakes on every run, and most runs bake nothing (every output is
 up to date or in the cache), so parsing and checking options must not pay for numpy and pyopencl
-(0.2 s of a 0.25 s no-op build). The stage modules re-export these names: `envbake.cubemap.CubemapOptions`
+(most of a no-op build's time). The stage modules re-export these names: `envbake.cubemap.CubemapOptions`
 is `envbake.options.CubemapOptions`.
 """
 
@@ -99,7 +99,7 @@ class PrefilterOptions:
     method: str = "auto"
     """auto: per level the cheaper of an exact whole-sphere sum and a multi-scale (cascade) sum, both
     noise-free; fis: filtered importance sampling where it is cheaper (faster, but noisy on
-    high-contrast HDRIs: courtyard.exr misses the error bars at 64-512 samples)."""
+    high-contrast HDRIs such as courtyard.exr it misses the error bars)."""
     samples: int = 64
     """FIS (method fis): NDF samples per texel on the first filtered level, doubling per level (it
     has a quarter of the texels, and levels with r >= 0.25 have twice tighter error bars)."""

@@ -55,11 +55,10 @@ _LOBES = {"ggx": 0, "beckmann": 1}
 
 
 IRRADIANCE_SIZE = 32       # face size of the irradiance cube
-IRRADIANCE_ROWS = 256      # irradiance: the rest's mip it sums over, at most (up to it the brute-force sum to float32;
-                           # a 512² low sun on its 256² mip: p99 1.7e-4)
+IRRADIANCE_ROWS = 256      # irradiance: the largest rest mip it sums over (a larger one changes no float32 result)
 MAX_SUN_TEXELS = 1024      # longest sun list: its exact sum costs outputs x this many lobe evaluations
 SUN_CONTRAST = 16.0        # texels brighter than this x the median luminance go (partly) to the sun list
-SUN_RESCUE_CONTRAST = 1e4  # a rest brighter than this x the median: a longer sun list (studio.exr lit 300x: p99 9.4 % -> 0.2 %)
+SUN_RESCUE_CONTRAST = 1e4  # a rest brighter than this x the median: a longer sun list
 EXACT_TEXELS_PER_LOBE = 8  # exact sums run on the smallest mip with this many texels across the lobe
 CASCADE_TEXELS_PER_LOBE = 4  # cascade: its finest mip has this many texels across the lobe
 BECKMANN_REACH = 3.0        # window: Beckmann's cap, tan θ_h <= this x α (D below e^-9 of its peak beyond)
@@ -68,7 +67,6 @@ CASCADE_MIN_MIP = 8        # cascade: coarsest mip (the whole-sphere scale)
 CASCADE_MIN_OUTPUT = 8     # cascade: smallest output face a scale is evaluated on
 FIS_SAMPLE_COST = 16       # one FIS sample (bilinear cube read) costs about this many exact-sum terms on PoCL
 LOD_BIAS = -1.0            # FIS mip offset from the pdf footprint: Colbert & Křivánek use +1, which blurs
-                           # (sunset.exr, 64 samples: median error 4.8 % at +1, 1.8 % at 0, 0.9 % at -1)
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722], np.float32)
 
 
@@ -477,9 +475,9 @@ class _CascadeShape:
 def _cascade_shape(ndf: str, alpha: float) -> _CascadeShape:
     """Cascade shape (GGX: Beckmann's short lobe takes a window), the cheapest that met the bars on
     the shared HDRIs at 256² (studio.exr is the hardest: lights 2·10⁴ x its median)."""
-    if alpha < 0.25 ** 2:  # r < 0.25: bars twice as wide (studio.exr level 1: p99 4.9 % at 8, 8.7 % at 6)
+    if alpha < 0.25 ** 2:  # r < 0.25: bars twice as tight, so more scales
         return _CascadeShape(8, 1, 0.8)
-    return _CascadeShape(10, 0, 0.8)  # studio.exr levels 2-4: p99 2.9 % (bilinear combine: 6.4 %)
+    return _CascadeShape(10, 0, 0.8)
 
 
 _NO_CAP = np.array([3.0, 2.0, 0.0, 1.0], np.float32)  # "previous scale" of the first: s_(-1) = 0

@@ -140,7 +140,7 @@ def choose_device(spec: str | None = None):
 
 
 # Devices that simulate or emulate rather than run on the hardware they report (Oclgrind reports a
-# GPU): 100x slower or more, for checking kernels, so the default and a type spec never pick them.
+# GPU): orders of magnitude slower, for checking kernels, so the default and a type spec never pick them.
 SIMULATORS = ("oclgrind", "simulator", "emulat", "llvmpipe", "softpipe", "swiftshader")
 
 
@@ -406,7 +406,7 @@ _opening: dict[str | None, threading.Thread] = {}
 
 def open_early(device_spec: str | None = None, programs: tuple[str, ...] = ()) -> None:
     """Start opening the runtime for `device_spec` (context, queue and the kernel files `programs`)
-    on a thread, so that it overlaps reading the input (0.1 s of a cube-map bake); get() waits for
+    on a thread, so that it overlaps reading the input; get() waits for
     it. If opening fails, get() fails the same way when it tries again."""
     key = device_spec or os.environ.get("ENVBAKE_DEVICE") or None
     if key in _current or key in _opening:

@@ -80,14 +80,14 @@ def start_local_cluster(workers: int):
 
     threads = max(1, (os.cpu_count() or 1) // workers)
     cfg = {"distributed.worker.multiprocessing-method": "forkserver",
-           # Dask's own monitoring wakes every 10-500 ms for a dashboard no one sees here: on 2 idle
-           # workers it took 7.5 % of a 2-core machine (1.5 CPU-s in 10 s), 1 % with these
+           # Dask's own monitoring wakes every 10-500 ms for a dashboard no one sees here, taking
+           # cores from the bakes (docs/build.md)
            "distributed.worker.profile.enabled": False,
            "distributed.admin.system-monitor.interval": "10s",
            "distributed.admin.tick.interval": "500ms",
            "distributed.worker.memory.monitor-interval": "500ms",
            # the local pool's workers' environment: Dask's MALLOC_TRIM_THRESHOLD_ (it returns freed
-           # memory to the system at once) made a 224^3 bunny SDF take 2.6x the page faults
+           # memory to the system at once) makes a large bake fault its pages in again and again
            "distributed.nanny.pre-spawn-environ": {
                k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()
                if k != "MALLOC_TRIM_THRESHOLD_"}}

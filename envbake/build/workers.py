@@ -64,22 +64,7 @@ def run_workers(root: Path, jobs: list[Job], options: BuildOptions, cache: Path 
                 if error is _RUNNING:
                     continue
                 job = worker.job
-                for warning in job.warnings:  # the parent logs, so the CLI's handler and --quiet apply
-                    log.warning(warning)
-                if error is None:
-                    try:
-                        move_into_place(root, worker.stage, job, state.outputs(job.output))
-                        job.status = "baked"
-                    except OSError as exc:
-                        job.status, job.error = "failed", f"{job.output}: cannot move into place: {exc}"
-                    if cache is not None and job.status == "baked":
-                        try:
-                            store_in_cache(root, cache, job)
-                        except OSError as exc:  # the bake itself succeeded
-                            log.warning(f"{cache}: cannot store {job.output} in the cache: {exc}")
-                else:  # name the destination, not the stage folder
-                    staged = str(worker.stage / Path(job.output).name)
-                    job.status, job.error = "failed", error.replace(staged, str(root / job.output))
+                _settle(root, job, worker.stage, error, cache, state)
                 if job.status == "failed":
                     stop = stop or not options.keep_going
                 shutil.rmtree(worker.stage, ignore_errors=True)
@@ -89,6 +74,28 @@ def run_workers(root: Path, jobs: list[Job], options: BuildOptions, cache: Path 
         forget()
         for worker in workers:
             worker.close()
+
+
+
+def _settle(root: Path, job: Job, stage: Path, error: str | None, cache: Path | None, state: State) -> None:
+    """A finished bake: its warnings logged (by the parent, so the CLI's handler and --quiet apply),
+    its staged files moved into place and into the cache, or its error naming the destination."""
+    for warning in job.warnings:
+        log.warning(warning)
+    if error is not None:  # name the destination, not the stage folder
+        staged = str(stage / Path(job.output).name)
+        job.status, job.error = "failed", error.replace(staged, str(root / job.output))
+        return
+    try:
+        move_into_place(root, stage, job, state.outputs(job.output))
+        job.status = "baked"
+    except OSError as exc:
+        job.status, job.error = "failed", f"{job.output}: cannot move into place: {exc}"
+    if cache is not None and job.status == "baked":
+        try:
+            store_in_cache(root, cache, job)
+        except OSError as exc:  # the bake itself succeeded
+            log.warning(f"{cache}: cannot store {job.output} in the cache: {exc}")
 
 
 _RUNNING = object()
