@@ -332,6 +332,45 @@ inline float shadow(__global const float *vol, int nx, int ny, int nz, float3 lo
     return clamp(res, 0.0f, 1.0f);
 }
 
+/* The ground's checker (squares of side `cell`, 0.7 and 0.8) box-filtered over the pixel's footprint
+ * (Quilez, "filtering the checkerboard pattern"): the square wave s(u) = +1 on even, -1 on odd unit
+ * squares is -2 dT/du for the triangle wave T(u) = |fract(u / 2) - 1/2|, so its mean over
+ * [u - w/2, u + w/2] is 2 (T(u - w/2) - T(u + w/2)) / w; the checker's odd squares cover
+ * (1 - mean s_x mean s_z) / 2 of a box (the two axes are independent).
+ * The footprint is the box around the plane points of the pixel's edge rays (ray differentials); a
+ * pixel whose edge rays pass above the horizon gets the checker's mean. */
+inline float ground_ray_hit(float3 eye, float3 right, float3 up, float3 fwd, float tan_half, float aspect,
+                            int width, int height, float sx, float sy, float ground, float3 *p)
+{
+    float px = (2.0f * sx / (float)width - 1.0f) * tan_half * aspect;
+    float py = (1.0f - 2.0f * sy / (float)height) * tan_half;
+    float3 d = fwd + px * right + py * up;
+    if (!(d.y < 0.0f)) return 0.0f;
+    *p = eye + ((ground - eye.y) / d.y) * d;
+    return 1.0f;
+}
+
+inline float filtered_checker(float2 q, float2 w)
+{
+    w = clamp(w, (float2)(1e-3f), (float2)(1e6f));
+    float2 a = 0.5f * (q - 0.5f * w), b = 0.5f * (q + 0.5f * w);
+    float2 s = 2.0f * (fabs(a - floor(a) - 0.5f) - fabs(b - floor(b) - 0.5f)) / w;
+    return 0.7f + 0.1f * (0.5f - 0.5f * s.x * s.y);
+}
+
+inline float ground_checker(float3 eye, float3 right, float3 up, float3 fwd, float tan_half, float aspect,
+                            int width, int height, int x, int y, float ground, float3 p, float cell)
+{
+    float3 l, r, t, b;
+    float cx = (float)x + 0.5f, cy = (float)y + 0.5f;
+    float hits = ground_ray_hit(eye, right, up, fwd, tan_half, aspect, width, height, cx - 0.5f, cy, ground, &l)
+               + ground_ray_hit(eye, right, up, fwd, tan_half, aspect, width, height, cx + 0.5f, cy, ground, &r)
+               + ground_ray_hit(eye, right, up, fwd, tan_half, aspect, width, height, cx, cy - 0.5f, ground, &t)
+               + ground_ray_hit(eye, right, up, fwd, tan_half, aspect, width, height, cx, cy + 0.5f, ground, &b);
+    float2 w = hits < 4.0f ? (float2)(1e6f) : (fabs((r - l).xz) + fabs((b - t).xz)) / cell;
+    return filtered_checker(p.xz / cell, w);
+}
+
 /* One panel: the object (volume (nz, ny, nx), voxel h, box lo..hi) on the plane y = ground, seen
  * by a pinhole camera (eye, right/up/forward axes, tan_half), lit by directional light l. */
 __kernel void preview_sdf(int width, int height, __global const float *vol, int nx, int ny, int nz,
@@ -369,7 +408,8 @@ __kernel void preview_sdf(int width, int height, __global const float *vol, int 
     } else if (t_plane > 0.0f) {
         float3 p = eye + t_plane * d;
         float vis = shadow(vol, nx, ny, nz, lo, hi, h, p, l, k, 4.0f * extent);
-        float checker = (((int)floor(p.x / (4.0f * h)) + (int)floor(p.z / (4.0f * h))) & 1) ? 0.8f : 0.7f;
+        float checker = ground_checker(eye, right4.xyz, up4.xyz, fwd4.xyz, tan_half, aspect, width, height, x, y,
+                                       ground, p, 4.0f * h);
         float shade = ambient + (1.0f - ambient) * fmax(l.y, 0.0f) * vis;
         float fade = exp(-fmax(t_plane - t_far * 0.5f, 0.0f) / t_far);  /* fog toward the horizon */
         float3 ground_rgb = shade * checker * (float3)(1.0f);
