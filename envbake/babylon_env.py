@@ -20,6 +20,7 @@ import zlib
 import numpy as np
 
 from .fileio import write_bytes
+from .sh import IRRADIANCE_POLY_SCALE
 from .texture import Texture
 
 MAGIC = bytes([0x86, 0x16, 0x87, 0x96, 0xF6, 0xD6, 0x96, 0x36])
@@ -56,12 +57,13 @@ def polynomial(irradiance_sh) -> dict:
     harmonics (FromPolynomial) and evaluates them, so its diffuse is E/π."""
     c = np.asarray(irradiance_sh, np.float64)
     h00, h1m1, h10, h11, h2m2, h2m1, h20, h21, h22 = c[0], -c[1], c[2], -c[3], c[4], -c[5], c[6], -c[7], c[8]
+    k = IRRADIANCE_POLY_SCALE  # π cosine_band(l) Y_lm's constant; 3z² - 1 = 2z² - x² - y² on the sphere
     terms = {
-        "x": -1.02333 * h11, "y": -1.02333 * h1m1, "z": 1.02333 * h10,
-        "xx": 0.886277 * h00 - 0.247708 * h20 + 0.429043 * h22,
-        "yy": 0.886277 * h00 - 0.247708 * h20 - 0.429043 * h22,
-        "zz": 0.886277 * h00 + 0.495417 * h20,
-        "yz": -0.858086 * h2m1, "zx": -0.858086 * h21, "xy": 0.858086 * h2m2,
+        "x": -k[3] * h11, "y": -k[1] * h1m1, "z": k[2] * h10,
+        "xx": k[0] * h00 - k[6] * h20 + k[8] * h22,
+        "yy": k[0] * h00 - k[6] * h20 - k[8] * h22,
+        "zz": k[0] * h00 + 2 * k[6] * h20,
+        "yz": -k[5] * h2m1, "zx": -k[7] * h21, "xy": k[4] * h2m2,
     }
     return {k: [float(v / np.pi) for v in vals] for k, vals in terms.items()}
 

@@ -42,18 +42,20 @@ from typing import Callable
 import numpy as np
 
 from . import __version__, containers, memory, runtime
+from .constants import LUMINANCE, NDF_IDS
 from .cubemap import CubemapOptions, bake, inf_value_for, source_record, to_format_channels
 from .cubemap import write as write_cubemap
 from .fileio import refuse_inputs, write_json
 from .errors import OptionError
 from .hdri import Environment, read_hdri
 from .options import PREFILTER_DEFAULTS, PrefilterOptions, check_prefilter as check_options, prefilter_files
+from .sh import IRRADIANCE_BAND, SH9_BASIS, SH9_SCALE
 from .texture import Texture
 
 log = logging.getLogger("envbake")
 Progress = Callable[[int, int], None]  # (done, total) in work units
 
-_LOBES = {"ggx": 0, "beckmann": 1}
+_LOBES = NDF_IDS  # kernels/prefilter.cl: LOBE_GGX = NDF_GGX, LOBE_BECKMANN = NDF_BECKMANN
 
 
 IRRADIANCE_SIZE = 32       # face size of the irradiance cube
@@ -71,7 +73,6 @@ CASCADE_MIN_OUTPUT = 8     # cascade: smallest output face a scale is evaluated 
 FIS_SAMPLE_COST = 16       # one FIS sample (bilinear cube read) costs about this many exact-sum terms on PoCL
 LOD_BIAS = -1.0            # FIS mip offset from the pdf footprint: Colbert & Křivánek use +1, which blurs
                            # (sunset.exr, 64 samples: median error 4.8 % at +1, 1.8 % at 0, 0.9 % at -1)
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722], np.float32)
 
 
 @dataclass
@@ -189,7 +190,7 @@ def _prefilter_preset(source, source_path: Path, output, options: PrefilterOptio
 
 # Filament's shader evaluates irradiance (E/π) as max(0, Σ sh_i · {1, y, z, x, yx, yz, 3z² - 1, zx, x² - y²}):
 # cmgen stores the SH coefficients with the basis constants folded in.
-FILAMENT_SH_SCALE = (0.282095, 0.488603, 0.488603, 0.488603, 1.092548, 1.092548, 0.315392, 1.092548, 0.546274)
+FILAMENT_SH_SCALE = SH9_SCALE
 
 
 def filament_sh_text(irradiance) -> str:
@@ -363,17 +364,13 @@ def project_sh9(cube: np.ndarray, device: str | None = None) -> dict:
                                 np.concatenate([cube, np.zeros(cube.shape[:-1] + (4 - cube.shape[-1],), np.float32)], -1),
                                 dtype=np.float32)
     out = rt.empty(6 * n * 9 * 16)
-    rt.run("project_sh9_rows", (6 * n,), rt.to_device(rgba), rt.to_device(texel_table(n, device)), np.int32(n), out)
+    rt.run("project_sh9_rows", (6 * n,), rt.to_device(rgba), rt.to_device(texel_table(n, device)),
+           rt.to_device(np.array(SH9_SCALE, np.float32)), np.int32(n), out)
     rows = rt.to_host(out, (6 * n, 9, 4)).astype(np.float64)
     radiance = rows.sum(axis=0)[:, :3]
-    band = np.array([1.0, 2 / 3, 2 / 3, 2 / 3, 0.25, 0.25, 0.25, 0.25, 0.25])
+    band = np.array(IRRADIANCE_BAND)
     irradiance = radiance * band[:, None]
     return {"radiance": radiance.tolist(), "irradiance": irradiance.tolist()}
-
-
-SH9_BASIS = ("real SH, l <= 2, in world x, y, z (right-handed, +Y up), order Y00, Y1-1, Y10, Y11, Y2-2, Y2-1, "
-             "Y20, Y21, Y22 = 0.282095; 0.488603 (y, z, x); 1.092548 xy, 1.092548 yz, 0.315392 (3z^2 - 1), "
-             "1.092548 xz, 0.546274 (x^2 - y^2); irradiance: diffuse = albedo * sum c_i Y_i(n) (E/pi)")
 
 
 def roughness_of(level: int, levels: int) -> float:

@@ -28,6 +28,7 @@ import numpy as np
 
 from . import __version__, memory, runtime
 from .bvh import Bvh, build_bvh  # noqa: F401  (Bvh: part of this module's API)
+from .constants import FLOAT32_MAX
 from .containers import container_for, sidecar_path
 from .errors import InputError, OptionError
 from .fileio import refuse_inputs, write_bytes, write_json
@@ -41,7 +42,6 @@ Progress = Callable[[int, int], None]  # (done, total) in work units
 
 BRICK = 4            # must match kernels/sdf.cl
 R8_BAND_VOXELS = 4.0
-FLOAT32_MAX = float(np.finfo(np.float32).max)
 COORDINATE_LIMIT = 2.0 ** 125  # |x| at most: the padded grid's distances then fit float32
 # Float formats: (largest finite, smallest normal). Distances fit in mesh units when every one is
 # at most the first and the voxel size at least the second (full precision down to a voxel).

@@ -456,9 +456,10 @@ __kernel void irradiance_rows(__global const float4 *rows, int m,
 
 /* SH9 projection of an n-face cube, one partial sum per texel row (the host adds the rows, so the
  * result has no atomics and a fixed order). out[row * 9 + c] = sum over the row of L * Y_c * omega,
- * Y_c in the order Y00, Y1-1, Y10, Y11, Y2-2, Y2-1, Y20, Y21, Y22. Global size (n * 6). */
-__kernel void project_sh9_rows(__global const float4 *cube, __global const float4 *table, int n,
-                               __global float4 *out)
+ * Y_c in the order Y00, Y1-1, Y10, Y11, Y2-2, Y2-1, Y20, Y21, Y22, each scale[c] times its polynomial
+ * (the constants: envbake/sh.py SH9_SCALE). Global size (n * 6). */
+__kernel void project_sh9_rows(__global const float4 *cube, __global const float4 *table,
+                               __global const float *scale, int n, __global float4 *out)
 {
     int row = get_global_id(0);
     float4 acc[9];
@@ -468,15 +469,15 @@ __kernel void project_sh9_rows(__global const float4 *cube, __global const float
         float4 d = table[row * n + i];
         float4 lw = cube[row * n + i] * d.w;
         float x = d.x, y = d.y, z = d.z;
-        acc[0] += lw * 0.282095f;
-        acc[1] += lw * (0.488603f * y);
-        acc[2] += lw * (0.488603f * z);
-        acc[3] += lw * (0.488603f * x);
-        acc[4] += lw * (1.092548f * x * y);
-        acc[5] += lw * (1.092548f * y * z);
-        acc[6] += lw * (0.315392f * (3.0f * z * z - 1.0f));
-        acc[7] += lw * (1.092548f * x * z);
-        acc[8] += lw * (0.546274f * (x * x - y * y));
+        acc[0] += lw * scale[0];
+        acc[1] += lw * (scale[1] * y);
+        acc[2] += lw * (scale[2] * z);
+        acc[3] += lw * (scale[3] * x);
+        acc[4] += lw * (scale[4] * x * y);
+        acc[5] += lw * (scale[5] * y * z);
+        acc[6] += lw * (scale[6] * (3.0f * z * z - 1.0f));
+        acc[7] += lw * (scale[7] * x * z);
+        acc[8] += lw * (scale[8] * (x * x - y * y));
     }
     for (int c = 0; c < 9; ++c)
         out[row * 9 + c] = acc[c];

@@ -174,6 +174,42 @@ def test_ground_plane_under_the_object(bakes):
     assert radius == pytest.approx(0.5 * np.linalg.norm(np.ptp(vertices, axis=0)), rel=0.1)
 
 
+def test_ground_checker_is_filtered_not_aliased(bakes):
+    """The ground's checker against a 16 x 16 supersampled one (tests/reference): in every band of
+    rows out to the horizon the mean difference stays under a fifth of the checker's contrast (a
+    point-sampled checker is off by about half of it there: moire). The shadows shade the ground as
+    before: its colour is the fog's mix of (ambient + (1 - ambient) l.y visibility) x a checker value
+    in [0.7, 0.8], with the visibility in .w."""
+    from envbake.preview import sdf as sdf_panel
+    result = pv.preview(bakes / "torus.ktx2", bakes / "checker.png", pv.PreviewOptions(width=512, height=256))
+    record = json.loads((bakes / "torus.ktx2.json").read_text())
+    volume = pv._read_sdf_volume(bakes / "torus.ktx2", record)
+    h = record["voxel_size"]
+    lo = np.asarray(record["origin"], np.float64)
+    hi = lo + np.array(volume.shape[::-1]) * h
+    ground, centre, radius = pv.object_placement(volume, lo, h)
+    ph, pw = result.layers["hard"].shape[:2]
+    eye, axes, tan_half = sdf_panel.camera(centre, radius, ground, pw / ph)
+    checker, t = ref.ground_checker(eye, axes, tan_half, pw, ph, ground, 4 * h)
+    t_far = np.linalg.norm(eye - 0.5 * (lo + hi)) + 2 * np.linalg.norm(hi - lo)
+    fade = np.exp(-np.maximum(t - 0.5 * t_far, 0.0) / t_far)
+    light = np.asarray(pv.PREVIEW_DEFAULTS.light) / np.linalg.norm(pv.PREVIEW_DEFAULTS.light)
+    sky = np.array([0.6, 0.7, 0.85])
+    for name, layer in result.layers.items():
+        vis = layer[..., 3]
+        seen = (vis >= 0) & np.isfinite(checker) & (fade > 0.01)
+        shade = 0.15 + 0.85 * light[1] * vis
+        got = (layer[..., :3] - (1 - fade[..., None]) * sky) / (fade * shade)[..., None]
+        assert np.abs(got[seen] - got[seen][:, :1]).max() < 1e-3, name      # grey, as shaded
+        assert got[seen].min() > 0.7 - 1e-3 and got[seen].max() < 0.8 + 1e-3, name
+        err = np.abs(got[..., 1] - checker) / 0.1
+        rows = np.nonzero(seen.any(axis=1))[0]
+        assert rows[-1] == ph - 1 and rows[0] < ph // 4, (name, rows[0])
+        bands = [err[r:r + 8][seen[r:r + 8]].mean() for r in range(rows[0], ph, 8)]
+        assert max(bands) < 0.2, (name, np.round(bands, 3))
+        assert err[seen].mean() < 0.1, name
+
+
 def test_raw_and_r8_volumes_decode_like_ktx2(bakes, tmp_path):
     """A raw r32f volume decodes to the KTX2 r16f one (to half precision), an r8 one within its band."""
     record = json.loads((bakes / "torus.ktx2.json").read_text())

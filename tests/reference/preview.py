@@ -100,3 +100,36 @@ def cell_geometry(cell: int):
     hit, n = _hit_unit_sphere(d)
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     return d, hit, n, np.where(hit, np.sum(-d * n, -1), -1.0)
+
+
+def ground_checker(eye, axes, tan_half: float, width: int, height: int, ground: float, cell: float,
+                   samples: int = 16):
+    """The preview's ground checker (squares of side `cell` on the plane y = ground, 0.8 where
+    floor(x / cell) + floor(z / cell) is odd, else 0.7) averaged over samples x samples points
+    spread evenly over each pixel of a width x height panel (the kernel's pinhole: pixel (x, y) spans
+    [x, x + 1] x [y, y + 1], ray fwd + px right + py up); NaN where a point's ray misses the plane.
+    Also the distance along the normalised ray through each pixel's centre to the plane (NaN if none)."""
+    eye = np.asarray(eye, np.float64)
+    right, up, fwd = (np.asarray(a, np.float64) for a in axes)
+    aspect = width / height
+
+    def rays(sx, sy):
+        px = (2.0 * sx / width - 1.0) * tan_half * aspect
+        py = (1.0 - 2.0 * sy / height) * tan_half
+        return fwd + px[..., None] * right + py[..., None] * up
+
+    def plane_t(d):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(d[..., 1] < 0, (ground - eye[1]) / d[..., 1], np.nan)
+
+    ys, xs = np.mgrid[0:height, 0:width].astype(np.float64)
+    total = np.zeros((height, width))
+    for j in range(samples):
+        for i in range(samples):
+            d = rays(xs + (i + 0.5) / samples, ys + (j + 0.5) / samples)
+            p = eye + plane_t(d)[..., None] * d
+            odd = (np.floor(p[..., 0] / cell) + np.floor(p[..., 2] / cell)) % 2
+            total += np.where(np.isfinite(odd), 0.7 + 0.1 * odd, np.nan)
+    d = rays(xs + 0.5, ys + 0.5)
+    t_centre = plane_t(d) * np.linalg.norm(d, axis=-1)
+    return total / samples ** 2, t_centre
