@@ -91,8 +91,9 @@ def html_page(output: Path, image: np.ndarray, figures: dict) -> str:
 def html_table(figures: dict) -> str:
     """The headline numbers as a table: per-roughness errors (IBL) or per-panel fractions (SDF)."""
     if figures["kind"] == "ibl":
+        grazing = figures["grazing_nv"]
         head = ("<tr><th>material</th><th>roughness</th><th>error of the mean luminance</th><th>per pixel</th>"
-                f"<th>per pixel, n.v &lt; {figures['grazing_nv']:g}</th><th>per pixel, n.v &ge; {figures['grazing_nv']:g}</th></tr>")
+                f"<th>per pixel, n.v &lt; {grazing:g}</th><th>per pixel, n.v &ge; {grazing:g}</th></tr>")
         rows = "".join(f"<tr><td>{m}</td><td>{e['roughness']:.3f}</td><td>{100 * e['relative_error']:.2f} %</td>"
                        f"<td>{100 * e['pixel_error']:.2f} %</td><td>{100 * e['grazing_pixel_error']:.2f} %</td>"
                        f"<td>{100 * e['interior_pixel_error']:.2f} %</td></tr>"
