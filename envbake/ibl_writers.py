@@ -19,6 +19,7 @@ from . import __version__, containers
 from .errors import OptionError
 from .fileio import refuse_inputs
 from .options import CubemapOptions, prefilter_files
+from .sh import SH9_SCALE
 from .texture import Texture
 
 
@@ -126,7 +127,7 @@ def write_preset(preset, paths: dict[str, Path], specular: list[np.ndarray], irr
 
 # Filament's shader evaluates irradiance (E/π) as max(0, Σ sh_i · {1, y, z, x, yx, yz, 3z² - 1, zx, x² - y²}):
 # cmgen stores the SH coefficients with the basis constants folded in.
-FILAMENT_SH_SCALE = (0.282095, 0.488603, 0.488603, 0.488603, 1.092548, 1.092548, 0.315392, 1.092548, 0.546274)
+FILAMENT_SH_SCALE = SH9_SCALE
 
 
 def filament_sh_text(irradiance) -> str:
