@@ -45,7 +45,7 @@ class Stage:
     name: str
     options: type                   # the frozen options dataclass (envbake.options)
     check: Callable                 # options -> None (or the level count); OptionError when invalid
-    input: str | None               # "hdri", "mesh" or None (lut): how open_input reads the source
+    input: str | None               # "hdri", "mesh", "bake" (a baked file) or None (lut): what it reads
     kernels: tuple[str, ...]        # kernel files compiled on a thread while the input is read
     estimate: Callable | None       # (subject, options, container) -> memory.Estimate
     sizing: Sizing | None
@@ -94,6 +94,9 @@ STAGES: dict[str, Stage] = {s.name: s for s in (
           Sizing("size", lambda o: 1), opts.CONTAINERS),
     Stage("sdf", opts.SdfOptions, opts.check_sdf, "mesh", ("bvh.cl", "sdf.cl", "formats.cl"), _sdf_estimate,
           Sizing("resolution", lambda o: 2 * o.padding + 1, also={"voxel_size": None}), opts.SDF_CONTAINERS),
+    # reads what the others wrote (envbake.preview.identify) and draws it: no manifest kind
+    Stage("preview", opts.PreviewOptions, opts.check_preview, "bake", ("preview.cl",), None, None, (),
+          buildable=False),
 )}
 
 

@@ -488,6 +488,9 @@ def test_python_api_exposes_the_stages_and_their_options(tmp_path):
         face_size=8, mips=False)).path.read_bytes()
     assert envbake.sdf.SdfOptions is envbake.SdfOptions
     assert envbake.build.BuildOptions is envbake.BuildOptions
-    child = subprocess.run([sys.executable, "-c", "import envbake, sys; print(sorted(m for m in sys.modules "
-                            "if m.startswith('envbake')))"], capture_output=True, text=True, check=True)
-    assert child.stdout.strip() == "['envbake']"  # nothing heavy until used
+    child = subprocess.run([sys.executable, "-c", "import envbake, sys, json; print(json.dumps(sorted(m for m in "
+                            "sys.modules if m.startswith(('envbake', 'numpy', 'pyopencl', 'OpenImageIO')))))"],
+                           capture_output=True, text=True, check=True)
+    # nothing heavy until used: the stage table (envbake.stages and the light modules it reads) only
+    assert set(json.loads(child.stdout)) == {"envbake", "envbake.errors", "envbake.memory", "envbake.options",
+                                             "envbake.presets", "envbake.stages"}

@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -29,14 +30,16 @@ from .. import __version__, containers
 from ..constants import FLOAT32_MAX, LUMINANCE
 from ..errors import InputError, OptionError
 from ..fileio import refuse_inputs
+from ..options import PREVIEW_DEFAULTS, PreviewOptions, check_preview as check_options
 from . import ibl, lut, page, sdf
 from .ibl import (CAMERA_DIST, DIELECTRIC_F0, GRAZING_NV, HEAT_MAX, LUT_DISPLAY_SIZE, METAL_F0, SPHERE_FILL,
                   SPHERE_TAN_HALF, environment_distribution, heat_colour, reference_spheres, sphere_errors)
 from .inputs import identify, source_path
-from .options import PREVIEW_DEFAULTS, PreviewOptions, Progress, check_options
 from .page import tonemap
 from .sdf import PENUMBRA, object_placement
 from .sdf import read_volume as _read_sdf_volume
+
+Progress = Callable[[int, int], None]  # (done, total) in rendered strips or panels
 
 __all__ = ["PreviewOptions", "PreviewResult", "PREVIEW_DEFAULTS", "preview", "identify", "check_options",
            "reference_spheres", "environment_distribution", "sphere_errors", "object_placement", "tonemap",

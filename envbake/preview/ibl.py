@@ -25,7 +25,7 @@ from ..constants import LUMINANCE, NDF_IDS
 from ..errors import InputError
 from ..options import NDFS
 from .inputs import identify, is_float32, read_levels, rgba, source_path
-from .options import PREVIEW_DEFAULTS, PreviewOptions
+from ..options import PREVIEW_DEFAULTS, PreviewOptions
 from .page import label, tonemap
 
 log = logging.getLogger("envbake")

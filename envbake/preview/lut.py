@@ -9,7 +9,7 @@ import numpy as np
 from .. import containers
 from ..errors import InputError, OptionError
 from .inputs import read_levels
-from .options import PreviewOptions
+from ..options import PreviewOptions
 from .page import label
 
 

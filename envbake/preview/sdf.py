@@ -12,7 +12,7 @@ import numpy as np
 from .. import containers, runtime
 from ..errors import InputError
 from .inputs import is_float32, read_levels
-from .options import PreviewOptions
+from ..options import PreviewOptions
 from .page import label, srgb8
 
 log = logging.getLogger("envbake")
