@@ -14,12 +14,11 @@ invertY). The irradiance is Babylon's spherical polynomial (see `polynomial`), i
 from __future__ import annotations
 
 import json
-import struct
-import zlib
 
 import numpy as np
 
 from .fileio import write_bytes
+from .imageio import png_rgba_bytes
 from .texture import Texture
 
 MAGIC = bytes([0x86, 0x16, 0x87, 0x96, 0xF6, 0xD6, 0x96, 0x36])
@@ -34,18 +33,6 @@ def rgbd(rgb: np.ndarray) -> np.ndarray:
     enc = np.clip((c * d[..., None]) ** np.float32(1 / 2.2), 0.0, 1.0)
     out = np.concatenate([enc, d[..., None]], -1)
     return np.round(out * 255.0).astype(np.uint8)
-
-
-def png(rgba: np.ndarray) -> bytes:
-    """A plain 8-bit RGBA PNG (no filter, zlib level 9) of an (H, W, 4) uint8 image."""
-    h, w, _ = rgba.shape
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-
-    rows = np.concatenate([np.zeros((h, 1), np.uint8), rgba.reshape(h, w * 4)], axis=1)
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 6, 0, 0, 0))
-            + chunk(b"IDAT", zlib.compress(rows.tobytes(), 9)) + chunk(b"IEND", b""))
 
 
 def polynomial(irradiance_sh) -> dict:
@@ -71,7 +58,7 @@ def encode_env(texture: Texture, irradiance_sh) -> list[bytes]:
     images = []
     for level in texture.levels:
         for face in level:
-            images.append(png(rgbd(face[::-1, :, :3])))  # bottom row first
+            images.append(png_rgba_bytes(rgbd(face[::-1, :, :3])))  # bottom row first
     mipmaps, position = [], 0
     for image in images:
         mipmaps.append({"length": len(image), "position": position})

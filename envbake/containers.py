@@ -1,17 +1,23 @@
-"""containers: pick the container writer/reader for a path, and write the JSON sidecar.
+"""containers: pick the container writer/reader for a path, write the JSON sidecar, and the pieces
+the container modules share (magic bytes, reading a file whole, KTX key/value entries).
 
-Containers: ktx2 (envbake.ktx2), dds (envbake.dds), exr (envbake.exr); KTX1 is read only (info).
+Containers, each written and read by its own module: ktx2 (envbake.ktx2), ktx1 (envbake.ktx1, the
+filament preset's cube maps), dds (envbake.dds), exr (envbake.exr). Every reader returns a
+envbake.texture.TextureFile. The sdf stage also writes raw volumes (no header: the sidecar
+describes them), which no reader here can recognise.
 """
 
 from __future__ import annotations
 
+import struct
+from collections.abc import Callable
 from pathlib import Path
 
 from . import __version__
 from .errors import InputError, OptionError
 from .fileio import write_json
 from .options import CONTAINERS, check_choice
-from .texture import Texture
+from .texture import Texture, TextureFile
 
 _EXTENSIONS = {".ktx2": "ktx2", ".dds": "dds", ".exr": "exr", ".ktx": "ktx1", ".raw": "raw", ".bin": "raw"}
 
@@ -83,15 +89,17 @@ def describe(path, texture: Texture, container: str, manifest: dict) -> dict:
     }
 
 
-def read(path) -> dict:
-    """Read any supported container, by its magic bytes. Raises InputError if the file breaks its rules.
+# The first bytes of each container readable here.
+MAGIC = {
+    "ktx2": b"\xabKTX 20\xbb\r\n\x1a\n",
+    "ktx1": b"\xabKTX 11\xbb\r\n\x1a\n",
+    "dds": b"DDS ",
+    "exr": b"\x76\x2f\x31\x01",
+}
 
-    Every reader returns one dict: container, type (2d/cube/3d), width, height, depth, faces,
-    format (envbake's name, or the container's own name for formats envbake does not write),
-    key_values (str -> str), levels (float32 arrays, channels last, level 0 first, shaped as
-    envbake.texture says; an EXR cube keeps OpenEXR's stacked N x 6N layout) and texture (a
-    Texture when the format is one of envbake's, else None), plus container-specific keys.
-    """
+
+def read(path) -> TextureFile:
+    """Read any supported container, by its magic bytes. Raises InputError if the file breaks its rules."""
     path = Path(path)
     if not path.exists():
         raise InputError(path, "no such file")
@@ -102,16 +110,57 @@ def read(path) -> dict:
             head = f.read(16)
     except OSError as e:
         raise InputError(path, f"cannot read: {e.strerror or e}") from None
-    if head.startswith(b"\xabKTX 20\xbb\r\n\x1a\n"):
-        from . import ktx2
-        return ktx2.read(path)
-    if head.startswith(b"\xabKTX 11\xbb\r\n\x1a\n"):
-        from . import ktx2
-        return ktx2.read_ktx1(path)
-    if head.startswith(b"DDS "):
-        from . import dds
-        return dds.read(path)
-    if head.startswith(b"\x76\x2f\x31\x01"):
-        from . import exr
-        return exr.read(path)
-    raise InputError(path, "not a KTX2, KTX1, DDS or OpenEXR file")
+    container = next((name for name, magic in MAGIC.items() if head.startswith(magic)), None)
+    if container is None:
+        raise InputError(path, "not a KTX2, KTX1, DDS or OpenEXR file")
+    import importlib
+    return importlib.import_module(f".{container}", __package__).read(path)
+
+
+def read_bytes(path: Path) -> bytes:
+    """The whole file, or InputError naming it."""
+    try:
+        return Path(path).read_bytes()
+    except OSError as e:
+        raise InputError(path, f"cannot read: {e.strerror or e}") from None
+
+
+# -- KTX key/value data (KTX 1.1 and 2.0 share it) ------------------------------------------------
+
+def key_value_entry(key: str, value: bytes) -> bytes:
+    """One key/value entry: keyAndValueByteLength, the key, NUL, the value, padding to 4 bytes."""
+    entry = key.encode("utf-8") + b"\0" + value
+    return struct.pack("<I", len(entry)) + entry + b"\0" * (-len(entry) % 4)
+
+
+def key_value_entries(data: bytes, start: int, end: int, endian: str,
+                      fail: Callable[[str], None]) -> tuple[list[tuple[int, bytes, bytes]], int]:
+    """(byte position, key, value) of each entry of data[start:end], and where the last entry's
+    padding ends (past `end` when the data stops inside it). `fail(problem)` raises for a length too
+    short for a key and its NUL or running past `end`, or an entry without a key."""
+    entries, pos = [], start
+    while pos < end:
+        if pos + 4 > end:
+            fail("key/value data ends inside an entry's length")
+        (n,) = struct.unpack_from(endian + "I", data, pos)
+        if n < 2 or pos + 4 + n > end:
+            fail(f"key/value entry at byte {pos} has a bad keyAndValueByteLength {n}")
+        entry = data[pos + 4:pos + 4 + n]
+        nul = entry.find(b"\0")
+        if nul <= 0:
+            fail(f"key/value entry at byte {pos} has no NUL-terminated key")
+        entries.append((pos, entry[:nul], entry[nul + 1:]))
+        pos += 4 + n + (-n % 4)
+    return entries, pos
+
+
+def value_text(value: bytes) -> str:
+    """A key/value value as text: a NUL-terminated UTF-8 string without its NUL, else hex."""
+    text = value[:-1] if value.endswith(b"\0") else value
+    try:
+        s = text.decode("utf-8")
+        if "\0" not in s:
+            return s
+    except UnicodeDecodeError:
+        pass
+    return "0x" + value.hex()

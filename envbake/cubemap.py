@@ -21,10 +21,11 @@ from typing import Callable
 import numpy as np
 
 from . import containers, formats, ktx2, memory, runtime
-from .errors import EnvbakeError, OptionError
+from .errors import OptionError
 from .fileio import StreamedFile, atomic_path, refuse_inputs
 from .formats import FORMATS
 from .hdri import Environment, read_hdri
+from .imageio import write_hdr
 from .options import CUBEMAP_DEFAULTS, CubemapOptions, check_cubemap as check_options
 from .texture import Texture
 
@@ -131,28 +132,12 @@ def _cubemap_preset(source, output, options: CubemapOptions, progress: Progress 
     faces = reframe(levels[0], preset.matrix())
     with ExitStack() as renames:
         for (face, path), texels in zip(paths.items(), faces):
-            _write_radiance(path, renames.enter_context(atomic_path(path)), texels[..., :3])
+            write_hdr(path, renames.enter_context(atomic_path(path)), texels[..., :3])
     manifest = {"kind": "cubemap", "preset": preset.name, "source": source_record(env), "face_size": n,
                 "format": preset.format, "files": {face: str(path) for face, path in paths.items()},
                 "rotate_degrees": options.rotate, "loads_with": preset.loads_with}
     folder = next(iter(paths.values())).parent
     return CubemapResult(folder, Texture("cube", [faces], "rgba32f"), env, manifest)
-
-
-def _write_radiance(target: Path, tmp: Path, rgb: np.ndarray) -> None:
-    """One face as a Radiance RGBE file (OpenImageIO: "-Y N +X N", row 0 first, as three's HDRLoader reads)."""
-    import OpenImageIO as oiio
-
-    h, w = rgb.shape[:2]
-    out = oiio.ImageOutput.create(str(tmp))
-    if out is None:
-        raise EnvbakeError(f"{target}: OpenImageIO has no Radiance HDR writer: {oiio.geterror().strip()}")
-    try:
-        if not (out.open(str(tmp), oiio.ImageSpec(w, h, 3, oiio.FLOAT), "create")
-                and out.write_image(np.ascontiguousarray(rgb, dtype=np.float32)) and out.close()):
-            raise EnvbakeError(f"{target}: cannot write a Radiance HDR file: {out.geterror().strip()}")
-    finally:
-        del out  # the file is complete only once the ImageOutput is gone
 
 
 def _drop_pixels(env: Environment, source) -> None:

@@ -11,7 +11,7 @@ Level i of a W x H (x D) texture is max(1, W >> i) x max(1, H >> i) (x max(1, D 
 Usage:
     from envbake import dds
     dds.write("out/sky.dds", texture)     # texture: envbake.texture.Texture
-    info = dds.read("out/sky.dds")        # dict per envbake.containers.read, plus dxgi_format
+    info = dds.read("out/sky.dds")        # envbake.texture.TextureFile
 """
 
 from __future__ import annotations
@@ -22,13 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .containers import MAGIC, read_bytes
 from .errors import InputError
 from .fileio import write_bytes
 from .formats import FORMATS, decode, encode as encode_texels
-from .texture import Texture
+from .texture import Texture, TextureFile, level_shape, max_levels
 
 # -- DDS.h constants -----------------------------------------------------------------------------
-DDS_MAGIC = b"DDS "
+DDS_MAGIC = MAGIC["dds"]
 DDS_HEADER_SIZE = 124
 DDS_PIXELFORMAT_SIZE = 32
 DDS_FOURCC = 0x00000004                      # DDPF_FOURCC
@@ -92,21 +93,48 @@ def write(path, texture: Texture) -> Path:
     return write_bytes(path, _file_parts(texture))
 
 
-def read(path) -> dict:
-    """Read a DX10 DDS file written by envbake or any tool using envbake's DXGI formats.
-
-    Returns the dict of envbake.containers.read (container "dds", key_values empty) plus
-    dxgi_format (int) and mip_count. Raises InputError(path, "invalid DDS: ...") for a broken file.
+def read(path) -> TextureFile:
+    """Read a DX10 DDS file written by envbake or any tool using envbake's DXGI formats: an
+    envbake.texture.TextureFile, container "dds", key_values empty, extras dxgi_format (int) and
+    mip_count. Raises InputError(path, "invalid DDS: ...") for a broken file.
     """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise InputError(path, f"cannot read: {e.strerror or e}") from None
+    data = read_bytes(path)
 
     def invalid(problem):
         return InputError(path, f"invalid DDS: {problem}")
 
+    kind, name, width, height, depth, mip_count, dxgi = _header(data, invalid)
+    fmt = FORMATS[name]
+    shapes = [level_shape(kind, width, height, depth, i, fmt.channels) for i in range(mip_count)]
+    faces = 6 if kind == "cube" else 1
+    # Bytes of one level of one face (the whole level for 2d / 3d).
+    level_bytes = [math.prod(s[:-1]) // faces * fmt.bytes_per_texel for s in shapes]  # exact: np.prod wraps at 2^63
+    expected = HEADER_BYTES + sum(level_bytes) * faces
+    if len(data) < expected:
+        raise invalid(f"truncated data: {len(data)} bytes, the header describes {expected}")
+    if len(data) > expected:
+        raise invalid(f"{len(data) - expected} bytes beyond the {expected} the header describes")
+
+    offset = HEADER_BYTES
+    if kind == "cube":  # face-major
+        levels = [np.empty(s, np.float32) for s in shapes]
+        for face in range(6):
+            for level, n in zip(levels, level_bytes):
+                level[face] = decode(name, data[offset:offset + n], level.shape[1:])
+                offset += n
+    else:
+        levels = []
+        for shape, n in zip(shapes, level_bytes):
+            levels.append(decode(name, data[offset:offset + n], shape))
+            offset += n
+    return TextureFile(path, "dds", kind, width, height, depth if kind == "3d" else 0, faces, name, {},
+                       levels, Texture(kind, levels, name), {"dxgi_format": dxgi, "mip_count": mip_count})
+
+
+def _header(data: bytes, invalid) -> tuple:
+    """(kind, format name, width, height, depth (1 unless 3d), mip count, dxgiFormat) of a DX10
+    header, each field checked; `invalid(problem)` makes the error to raise."""
     if data[:4] != DDS_MAGIC:
         raise invalid("bad magic (not 'DDS ')")
     if len(data) < HEADER_BYTES:
@@ -120,7 +148,6 @@ def read(path) -> dict:
     if dxgi not in _BY_DXGI:
         raise invalid(f"unknown DXGI format {dxgi} (envbake reads {', '.join(map(str, sorted(_BY_DXGI)))})")
     name = _BY_DXGI[dxgi]
-    fmt = FORMATS[name]
     cube = bool(misc & DDS_RESOURCE_MISC_TEXTURECUBE)
     if dimension == DDS_DIMENSION_TEXTURE3D and not cube:
         kind = "3d"
@@ -135,54 +162,22 @@ def read(path) -> dict:
         raise invalid(f"zero size {width}x{height}x{depth}")
     if kind == "cube" and width != height:
         raise invalid(f"cube faces must be square, not {width}x{height}")
-    if flags & DDSD_PITCH and pitch != width * fmt.bytes_per_texel:
-        raise invalid(f"pitch {pitch} disagrees with width {width} x {fmt.bytes_per_texel} bytes")
+    if flags & DDSD_PITCH and pitch != width * FORMATS[name].bytes_per_texel:
+        raise invalid(f"pitch {pitch} disagrees with width {width} x {FORMATS[name].bytes_per_texel} bytes")
     mip_count = max(mip_count, 1) if flags & DDSD_MIPMAPCOUNT else 1
-    if mip_count > max(width, height, depth).bit_length():
+    if mip_count > max_levels(width, height, depth):
         raise invalid(f"{mip_count} mip levels, more than a {width}x{height}x{depth} texture has")
-
-    shapes = [_level_shape(kind, width, height, depth, i, fmt.channels) for i in range(mip_count)]
-    faces = 6 if kind == "cube" else 1
-    # Bytes of one level of one face (the whole level for 2d / 3d).
-    level_bytes = [math.prod(s[:-1]) // faces * fmt.bytes_per_texel for s in shapes]  # exact: np.prod wraps at 2^63
-    expected = HEADER_BYTES + sum(level_bytes) * faces
-    if len(data) < expected:
-        raise invalid(f"truncated data: {len(data)} bytes, the header describes {expected}")
-    if len(data) > expected:
-        raise invalid(f"{len(data) - expected} bytes beyond the {expected} the header describes")
-
-    offset = HEADER_BYTES
-    if kind == "cube":
-        levels = [np.empty(s, np.float32) for s in shapes]
-        for face in range(6):
-            for level, n in zip(levels, level_bytes):
-                level[face] = decode(name, data[offset:offset + n], level.shape[1:])
-                offset += n
-    else:
-        levels = []
-        for shape, n in zip(shapes, level_bytes):
-            levels.append(decode(name, data[offset:offset + n], shape))
-            offset += n
-    return {"container": "dds", "type": kind, "width": width, "height": height,
-            "depth": depth if kind == "3d" else 0, "faces": faces,
-            "format": name, "key_values": {}, "levels": levels,
-            "texture": Texture(kind, levels, name), "dxgi_format": dxgi, "mip_count": mip_count}
+    return kind, name, width, height, depth, mip_count, dxgi
 
 
 # -- helpers -------------------------------------------------------------------------------------
 
-def _level_shape(kind, width, height, depth, i, channels):
-    w, h, d = max(1, width >> i), max(1, height >> i), max(1, depth >> i)
-    return {"2d": (h, w, channels), "cube": (6, h, w, channels), "3d": (d, h, w, channels)}[kind]
-
-
 def _check_chain(texture: Texture):
     """DDS stores no per-level sizes: each level must be the halved (floor, min 1) size of level 0."""
-    n = max(texture.width, texture.height, texture.depth)
-    if len(texture.levels) > n.bit_length():
+    if len(texture.levels) > max_levels(texture.width, texture.height, texture.depth):
+        n = max(texture.width, texture.height, texture.depth)
         raise ValueError(f"{len(texture.levels)} levels is more than a {n}-texel texture has")
     for i, level in enumerate(texture.levels):
-        want = _level_shape(texture.kind, texture.width, texture.height, max(texture.depth, 1), i,
-                            texture.channels)
+        want = level_shape(texture.kind, texture.width, texture.height, texture.depth, i, texture.channels)
         if level.shape != want:
             raise ValueError(f"DDS level {i} must be {want}, not {level.shape}")

@@ -6,15 +6,16 @@ Layouts, detected by aspect ratio (override with `layout=`):
   equirect 2:1 · hcross 4:3 · vcross 3:4 · hstrip 6:1 · vstrip 1:6
 and `cube`, OpenEXR's cube environment map (N x 6N, what `exrenvmap -c` writes), taken from the
 file's envmap = cube attribute (OpenImageIO's textureformat "CubeFace Environment") before the
-aspect ratio: its corner-sampled faces in OpenEXR's world are resampled into GL faces (envbake.exr).
+aspect ratio: its corner-sampled faces in OpenEXR's world are resampled into GL faces (envbake.cube).
 Cross and strip faces are GL cube faces as stored (envbake.cube); the horizontal cross is
       +Y
   -X  +Z  +X  -Z
       -Y
 the vertical cross has +Y / -X +Z +X / -Y / -Z, with -Z turned 180 degrees; strips run +X -X +Y -Y +Z -Z.
 
-`read_early(path)` starts the decode on a thread before the caller's heavy imports; numpy loads
-only when this module reads, so that the command line can start it first.
+`read_early(path)` starts the decode on a thread before the caller's heavy imports; numpy and
+OpenImageIO (envbake.imageio) load only when this module reads, so that the command line can start
+it first.
 """
 
 from __future__ import annotations
@@ -65,41 +66,12 @@ def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0,
     """Read an HDR image. NaN and negative texels become 0 and +Inf becomes `inf_value`, with a
     warning (unless `warn` is false: a second read of a source already reported); the RGBA packing
     runs on the OpenCL `device` the bake will use."""
-    import OpenImageIO as oiio
-
     from . import runtime
 
     path = Path(path)
     early = _early.pop(str(path), None)  # a decode read_early started, taken whatever happens next
-    if not path.exists():
-        raise InputError(path, "no such file")
-    if path.is_dir():
-        raise InputError(path, "is a folder, not an image")
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(path, f"cannot read: {exc.strerror}") from None
-    if not data:
-        raise InputError(path, "empty file")
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise InputError(path, f"not a readable image ({oiio_error(oiio.geterror) or 'unknown format'})")
-    try:
-        spec = inp.spec()
-        w, h, nch = spec.width, spec.height, spec.nchannels
-        if w <= 0 or h <= 0:
-            raise InputError(path, "image has zero size")
-        if nch < 3:
-            raise InputError(path, f"has {nch} channel{'s' if nch != 1 else ''}; an environment needs RGB "
-                                   f"(a {'single' if nch == 1 else 'two'}-channel image is not an HDRI)")
-        basetype = str(spec.format).lower()
-        envmap_cube = spec.get_string_attribute("textureformat").lower() == "cubeface environment"
-        decoded = _take_early(early)
-        pixels, err = decoded if decoded is not None else _decode(inp)
-    finally:
-        inp.close()
-    if pixels is None or err or pixels.shape[:2] != (h, w):
-        raise InputError(path, f"truncated or corrupt image ({err or 'short read'})")
+    data = _source_bytes(path)
+    pixels, w, h, basetype, envmap_cube, colorspace = _read_rgb(path, early)
     layout = layout or ("cube" if envmap_cube else _detect_layout(path, w, h))
     if layout not in LAYOUTS:
         raise InputError(path, f"unknown layout '{layout}' (choose from {', '.join(LAYOUTS)})")
@@ -110,7 +82,6 @@ def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0,
         import numpy as np
 
         log.warning("%s: %s image is not HDR; decoding sRGB to linear", path, basetype)
-        colorspace = spec.get_string_attribute("oiio:ColorSpace", "").lower()
         if "linear" not in colorspace:
             pixels = np.where(pixels <= 0.04045, pixels / 12.92, ((pixels + 0.055) / 1.055) ** 2.4)
     rgba, counts = pack_rgba(runtime.get(device), pixels, inf_value)
@@ -120,12 +91,53 @@ def read_hdri(path, layout: str | None = None, inf_value: float = 65504.0,
     if layout == "equirect":
         env.equirect = rgba
     elif layout == "cube":
-        from .exr import gl_cube_from_exr
+        from .cube import gl_cube_from_exr
 
         env.faces = gl_cube_from_exr(rgba)
     else:
         env.faces = _unfold(rgba, layout, path)
     return env
+
+
+def _source_bytes(path: Path) -> bytes:
+    """The file's bytes (for its digest), or InputError for a missing, folder, unreadable or empty one."""
+    if not path.exists():
+        raise InputError(path, "no such file")
+    if path.is_dir():
+        raise InputError(path, "is a folder, not an image")
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(path, f"cannot read: {exc.strerror}") from None
+    if not data:
+        raise InputError(path, "empty file")
+    return data
+
+
+def _read_rgb(path: Path, early) -> tuple:
+    """(RGB pixels, width, height, pixel type, whether it is an OpenEXR cube envmap, colour space in
+    lower case) of an image with at least three channels; its decode taken from `early` if that has one."""
+    from . import imageio
+
+    try:
+        image = imageio.open_image(path)
+    except imageio.UnreadableImage as e:
+        raise InputError(path, f"not a readable image ({e.reason or 'unknown format'})") from None
+    with image:
+        w, h, nch = image.width, image.height, image.channels
+        if w <= 0 or h <= 0:
+            raise InputError(path, "image has zero size")
+        if nch < 3:
+            raise InputError(path, f"has {nch} channel{'s' if nch != 1 else ''}; an environment needs RGB "
+                                   f"(a {'single' if nch == 1 else 'two'}-channel image is not an HDRI)")
+        envmap_cube = image.string_attribute("textureformat").lower() == "cubeface environment"
+        colorspace = image.string_attribute("oiio:ColorSpace").lower()
+        decoded = _take_early(early)
+        pixels, err = decoded if decoded is not None else _decode(image)
+        basetype = image.pixel_format
+    if pixels is None or err or pixels.shape[:2] != (h, w):
+        raise InputError(path, f"truncated or corrupt image ({err or 'short read'})")
+    return pixels, w, h, basetype, envmap_cube, colorspace
 
 
 def cleaning_report(nan: int, negative: int, pinf: int, inf_value: float) -> str:
@@ -140,23 +152,9 @@ def cleaning_report(nan: int, negative: int, pinf: int, inf_value: float) -> str
     return "replaced " + " and ".join(parts)
 
 
-def _decode(inp) -> tuple:
-    """(pixels, OpenImageIO's error text) of an open image's first three channels: half for half
-    files (they stay half until the packing kernel: half the memory to fill and copy), else float."""
-    pixels = inp.read_image(0, 0, 0, 3, "half" if str(inp.spec().format).lower() == "half" else "float")
-    return pixels, oiio_error(inp.geterror)
-
-
-def oiio_error(get_error) -> str:
-    """OpenImageIO's error text (`get_error()`) on one printable line of at most 300 characters, or
-    "". The text can quote a corrupt file's bytes: then the binding cannot decode it as UTF-8
-    (UnicodeDecodeError), or it holds control characters."""
-    try:
-        text = str(get_error())
-    except UnicodeDecodeError as exc:
-        text = exc.object.decode("utf-8", "replace")
-    line = " ".join("".join(c if c.isprintable() else " " for c in text).split())
-    return line if len(line) <= 300 else line[:299] + "…"
+def _decode(image) -> tuple:
+    """(pixels, OpenImageIO's error text) of an open envbake.imageio.ImageFile's first three channels."""
+    return image.read_rgb()
 
 
 _early: dict[str, tuple[threading.Thread, list]] = {}  # path -> (the thread decoding it, what it got)
@@ -164,35 +162,22 @@ _early: dict[str, tuple[threading.Thread, list]] = {}  # path -> (the thread dec
 
 def read_early(path) -> None:
     """Start decoding `path` on a thread, for read_hdri(path) to take. OpenImageIO lets go of the
-    GIL while it decodes, so the decode overlaps the imports and set-up that follow: 0.05 s of a
-    1 s cube-map bake. Any problem is left for read_hdri to find and report."""
+    GIL while it decodes, so the decode overlaps the imports and set-up that follow. Any problem is
+    left for read_hdri to find and report."""
     key = str(path)
     if key in _early:
         return
     got = []
 
     def work():
-        import OpenImageIO as oiio
+        from . import imageio
 
         # Leave a core to the set-up that runs meanwhile (imports, device): it holds the GIL, so it
-        # runs on one core at most, and it is as long as a 4096 x 2048 decode on one thread (0.3 s).
-        saved = {name: oiio.get_int_attribute(name) for name in ("threads", "exr_threads")}
-        for name in saved:
-            oiio.attribute(name, max(1, _cores() - 1))
-        try:
-            with contextlib.suppress(Exception):
-                inp = oiio.ImageInput.open(key)
-                if inp is None:
-                    oiio.geterror()  # read_hdri reports it; unread, OpenImageIO prints it at exit
-                else:
-                    try:
-                        if inp.spec().nchannels >= 3:
-                            got.append(_decode(inp))
-                    finally:
-                        inp.close()
-        finally:
-            for name, value in saved.items():
-                oiio.attribute(name, value)
+        # runs on one core at most, and takes about as long as the decode of a large image.
+        with imageio.threads(max(1, _cores() - 1)), contextlib.suppress(Exception):
+            with imageio.open_image(key) as image:  # UnreadableImage: read_hdri reports it
+                if image.channels >= 3:
+                    got.append(_decode(image))
 
     # not a daemon: an early exit (a bad option) waits for OpenEXR instead of killing it mid-call
     thread = threading.Thread(target=work, name="envbake-read")

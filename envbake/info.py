@@ -11,16 +11,13 @@ import numpy as np
 
 from . import containers
 
-_SKIP = ("levels", "texture")
-
-
 def describe_file(path) -> dict:
     """Container facts plus per-level min/max/mean per channel (of the finite texels) and the count
     of NaN or infinite ones. Raises InputError for invalid files."""
     data = containers.read(path)
-    report = {"file": str(path), **{k: _jsonable(v) for k, v in data.items() if k not in _SKIP}}
-    report["level_count"] = len(data["levels"])
-    report["level_stats"] = [_stats(i, level) for i, level in enumerate(data["levels"])]
+    report = {"file": str(path), **{k: _jsonable(v) for k, v in data.facts().items()}}
+    report["level_count"] = len(data.levels)
+    report["level_stats"] = [_stats(i, level) for i, level in enumerate(data.levels)]
     return report
 
 

@@ -1,4 +1,4 @@
-"""ktx2: the KTX 2.0 container (write and read), and a KTX 1.1 reader for `envbake info`.
+"""ktx2: the KTX 2.0 container, written and read.
 
 Writes 2D, cube (faceCount 6) and 3D (pixelDepth > 0) textures with full or partial mip chains,
 in any envbake.formats format, with the Basic Data Format Descriptor KTX-Software's vk2dfd gives
@@ -10,8 +10,8 @@ the faces of a cube level are contiguous, +X -X +Y -Y +Z -Z. Same texture → sa
     from envbake import ktx2
     ktx2.write("out/sky.ktx2", texture, zstd_level=19)
     ktx2.level_offsets(texture)            # where each level's texels go (to write some early)
-    info = ktx2.read("out/sky.ktx2")      # dict, see envbake.containers.read
-    info["levels"][0].shape                # (6, N, N, 4) for a cube
+    info = ktx2.read("out/sky.ktx2")      # envbake.texture.TextureFile
+    info.levels[0].shape                   # (6, N, N, 4) for a cube
 
 `read` checks every rule of the file layout and raises InputError(path, "invalid KTX2: ...") for
 the first one broken. It decodes the formats envbake writes; for any other vkFormat it reports the
@@ -27,17 +27,14 @@ import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from . import __version__
 from . import formats as texels
+from .containers import MAGIC, key_value_entries, key_value_entry, read_bytes, value_text
 from .errors import InputError
 from .fileio import StreamedFile, write_bytes
 from .formats import FORMATS
-from .texture import Texture
+from .texture import Texture, TextureFile, level_shape, max_levels
 
-KTX2_IDENTIFIER = b"\xabKTX 20\xbb\r\n\x1a\n"
-KTX1_IDENTIFIER = b"\xabKTX 11\xbb\r\n\x1a\n"
 WRITER = f"envbake {__version__}"
 SUPERCOMPRESSION = {0: "none", 1: "basislz", 2: "zstd", 3: "zlib"}
 # KTXorientation per texture kind: S to the right, T downward (row 0 first), R into the screen.
@@ -54,7 +51,7 @@ def _file_parts(texture: Texture, zstd_level: int | None, held=None) -> list:
     `held(offset, size)`: whether the file already holds those bytes; such a level (uncompressed
     only) is not encoded, and stands in the list as its size."""
     fmt = FORMATS[texture.format]
-    layout = _Layout.of(texture)
+    _check_levels(texture)
     if held is not None and zstd_level is None:
         placed = zip(texture.levels, level_offsets(texture), _level_sizes(texture))
         level_data = [size if held(offset, size) else texels.encode(texture.format, level)
@@ -84,8 +81,8 @@ def _file_parts(texture: Texture, zstd_level: int | None, held=None) -> list:
         body.append(level_data[i])
         position = offsets[i] + _size(level_data[i])
 
-    header = struct.pack("<12s9I4I2Q", KTX2_IDENTIFIER, fmt.vk_format, _type_size(texture.format),
-                         layout.width, layout.height, layout.depth, 0, texture.faces, level_count, scheme,
+    header = struct.pack("<12s9I4I2Q", MAGIC["ktx2"], fmt.vk_format, _type_size(texture.format),
+                         texture.width, texture.height, texture.depth, 0, texture.faces, level_count, scheme,
                          dfd_offset, len(dfd), kvd_offset, len(kvd), 0, 0)
     index = b"".join(struct.pack("<3Q", offsets[i], _size(level_data[i]), uncompressed[i])
                      for i in range(level_count))
@@ -118,7 +115,7 @@ def level_offsets(texture: Texture) -> list[int]:
     """Where write() puts each level of `texture` (without supercompression). Only the levels'
     shapes are read, so placeholders (np.broadcast_to) give the offsets before the texels exist."""
     fmt = FORMATS[texture.format]
-    _Layout.of(texture)
+    _check_levels(texture)
     head = _dfd_offset(len(texture.levels)) + len(_dfd_bytes(texture.format)) + \
         len(_kvd_bytes(_key_values(texture, None)))
     return _level_offsets(head, _level_sizes(texture), _alignment(fmt))
@@ -151,34 +148,15 @@ def write(path, texture: Texture, zstd_level: int | None = None, file: StreamedF
     return file.commit()
 
 
-def read(path) -> dict:
-    """Read and validate a KTX 2.0 file; the dict of envbake.containers.read, container "ktx2".
+def read(path) -> TextureFile:
+    """Read and validate a KTX 2.0 file: an envbake.texture.TextureFile, container "ktx2".
 
-    Extra keys: vk_format (int), vk_format_name, supercompression ("none", "zstd", "zlib",
+    Extras: vk_format (int), vk_format_name, supercompression ("none", "zstd", "zlib",
     "basislz"), orientation (KTXorientation or the spec's default), type_size, dfd (the parsed
     Basic DFD), level_byte_lengths (as stored), level_count (the header's levelCount).
     """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise InputError(path, f"cannot read: {e.strerror or e}") from None
-    return _Ktx2Reader(path, data).read()
-
-
-def read_ktx1(path) -> dict:
-    """Read and validate a KTX 1.1 file (for `envbake info`); the same dict with container "ktx1".
-
-    Formats are recognised by glInternalformat: the float and half-float R/RG/RGB/RGBA formats,
-    GL_RGB9_E5, GL_R11F_G11F_B10F and GL_R8. Extra keys: gl_internal_format, gl_format, gl_type,
-    endianness ("little"/"big"), orientation.
-    """
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise InputError(path, f"cannot read: {e.strerror or e}") from None
-    return _read_ktx1(path, data)
+    return _Ktx2Reader(path, read_bytes(path)).read()
 
 
 # ------------------------------------------------------------------------------------------------
@@ -266,51 +244,60 @@ def _key_values(texture: Texture, zstd_level: int | None) -> dict[str, bytes]:
 
 def _kvd_bytes(kv: dict[str, bytes]) -> bytes:
     """Key/value entries sorted by the keys' code points, each padded to 4 bytes."""
-    out = bytearray()
-    for key in sorted(kv):
-        entry = key.encode("utf-8") + b"\0" + kv[key]
-        out += struct.pack("<I", len(entry)) + entry + b"\0" * (-len(entry) % 4)
-    return bytes(out)
+    return b"".join(key_value_entry(key, kv[key]) for key in sorted(kv))
 
 
-@dataclass(frozen=True)
-class _Layout:
-    width: int
-    height: int
-    depth: int   # pixelDepth: 0 unless 3D
-
-    @staticmethod
-    def of(texture: Texture) -> "_Layout":
-        if not texture.levels:
-            raise ValueError("texture has no levels")
-        layout = _Layout(texture.width, texture.height, texture.depth)
-        if len(texture.levels) > _max_levels(layout.width, layout.height, layout.depth):
-            raise ValueError(f"{len(texture.levels)} levels is more than a {layout.width}x{layout.height} "
-                             f"texture can have")
-        for i, level in enumerate(texture.levels):
-            want = _level_shape(texture.kind, layout, i, texture.channels)
-            if tuple(level.shape) != want:
-                raise ValueError(f"level {i} has shape {tuple(level.shape)}, expected {want}")
-        return layout
-
-
-def _max_levels(width: int, height: int, depth: int) -> int:
-    return int(math.floor(math.log2(max(width, height, depth, 1)))) + 1
-
-
-def _level_shape(kind: str, layout: _Layout, i: int, channels: int) -> tuple:
-    w, h = max(1, layout.width >> i), max(1, layout.height >> i)
-    if kind == "cube":
-        return (6, h, w, channels)
-    if kind == "3d":
-        return (max(1, layout.depth >> i), h, w, channels)
-    return (h, w, channels)
+def _check_levels(texture: Texture) -> None:
+    """Each level must be the halved (floor, min 1) size of level 0, as the level index implies."""
+    if not texture.levels:
+        raise ValueError("texture has no levels")
+    width, height, depth = texture.width, texture.height, texture.depth
+    if len(texture.levels) > max_levels(width, height, depth):
+        raise ValueError(f"{len(texture.levels)} levels is more than a {width}x{height} texture can have")
+    for i, level in enumerate(texture.levels):
+        want = level_shape(texture.kind, width, height, depth, i, texture.channels)
+        if tuple(level.shape) != want:
+            raise ValueError(f"level {i} has shape {tuple(level.shape)}, expected {want}")
 
 
 # ------------------------------------------------------------------------------------------------
 # Reading
 
 _VK_BY_NUMBER = {f.vk_format: f.name for f in FORMATS.values()}
+
+
+@dataclass
+class _Header:
+    """The header words after the identifier, in file order, and what the reader derives from them."""
+
+    vk_format: int
+    type_size: int
+    width: int
+    height: int
+    depth: int
+    layers: int
+    faces: int
+    level_count: int
+    scheme: int
+    dfd_off: int
+    dfd_len: int
+    kvd_off: int
+    kvd_len: int
+    sgd_off: int
+    sgd_len: int
+    kind: str = ""
+    index_end: int = 0
+    index: list = None  # (byteOffset, byteLength, uncompressedByteLength) per level
+
+
+def _level_bytes(h: _Header, i: int, block_dims, block_bytes) -> int | None:
+    """Bytes level i holds uncompressed (all faces), or None when the DFD gives no block size."""
+    if not block_bytes:
+        return None
+    w, ht = max(1, h.width >> i), max(1, h.height >> i)
+    z = max(1, h.depth >> i) if h.kind == "3d" else 1
+    blocks = (-(-w // block_dims[0])) * (-(-ht // block_dims[1])) * (-(-z // block_dims[2]))
+    return blocks * block_bytes * h.faces
 
 
 class _Ktx2Reader:
@@ -320,99 +307,102 @@ class _Ktx2Reader:
     def fail(self, problem: str):
         raise InputError(self.path, f"invalid KTX2: {problem}")
 
-    def read(self) -> dict:
+    def read(self) -> TextureFile:
+        h = self._header()
+        self._check_sections(h)
+        name = _VK_BY_NUMBER.get(h.vk_format)
+        dfd = self._dfd(h.dfd_off, h.dfd_len, name, h.scheme)
+        key_values = self._kvd(h.kvd_off, h.kvd_len)
+        orientation = key_values.get("KTXorientation", "rdi" if h.kind == "3d" else "rd")
+        pattern = r"[rl][du][oi]" if h.kind == "3d" else r"[rl][du]"
+        if not re.fullmatch(pattern, orientation):
+            self.fail(f"KTXorientation {orientation!r} is not valid for a {h.kind} texture")
+        if name is not None and h.type_size != _type_size(name):
+            self.fail(f"typeSize {h.type_size} does not match {FORMATS[name].vk_name} (needs {_type_size(name)})")
+        levels, byte_lengths = self._levels(h, name, dfd)
+
+        texture = None
+        if name is not None:
+            metadata = {k: v for k, v in key_values.items() if not k.lower().startswith("ktx")}
+            texture = Texture(h.kind, levels, name, metadata=metadata)
+        extras = {"vk_format": h.vk_format, "vk_format_name": _vk_name(h.vk_format),
+                  "supercompression": SUPERCOMPRESSION[h.scheme], "orientation": orientation,
+                  "type_size": h.type_size, "dfd": dfd, "level_byte_lengths": byte_lengths,
+                  "level_count": h.level_count}
+        return TextureFile(self.path, "ktx2", h.kind, h.width, h.height, h.depth, h.faces,
+                           name or _vk_name(h.vk_format), key_values, levels, texture, extras)
+
+    def _header(self) -> _Header:
         d = self.data
-        if len(d) < 12 or d[:12] != KTX2_IDENTIFIER:
+        if len(d) < 12 or d[:12] != MAGIC["ktx2"]:
             self.fail("bad identifier (not a KTX 2.0 file)")
         if len(d) < 80:
             self.fail(f"truncated header ({len(d)} bytes, needs 80)")
-        (vk_format, type_size, width, height, depth, layers, faces, level_count, scheme,
-         dfd_off, dfd_len, kvd_off, kvd_len, sgd_off, sgd_len) = struct.unpack_from("<9I4I2Q", d, 12)
-
-        kind = self._kind(width, height, depth, layers, faces)
-        if scheme not in SUPERCOMPRESSION:
-            self.fail(f"unknown supercompressionScheme {scheme}")
-        levels_n = max(1, level_count)
-        if levels_n > _max_levels(width, height, depth):
-            self.fail(f"levelCount {level_count} is more than a {width}x{height}x{depth} texture can have")
-        index_end = 80 + 24 * levels_n
-        if index_end > len(d):
+        h = _Header(*struct.unpack_from("<9I4I2Q", d, 12))
+        h.kind = self._kind(h.width, h.height, h.depth, h.layers, h.faces)
+        if h.scheme not in SUPERCOMPRESSION:
+            self.fail(f"unknown supercompressionScheme {h.scheme}")
+        levels_n = max(1, h.level_count)
+        if levels_n > max_levels(h.width, h.height, h.depth):
+            self.fail(f"levelCount {h.level_count} is more than a {h.width}x{h.height}x{h.depth} texture can have")
+        h.index_end = 80 + 24 * levels_n
+        if h.index_end > len(d):
             self.fail(f"truncated level index (file is {len(d)} bytes)")
-        index = [struct.unpack_from("<3Q", d, 80 + 24 * i) for i in range(levels_n)]
+        h.index = [struct.unpack_from("<3Q", d, 80 + 24 * i) for i in range(levels_n)]
+        return h
 
-        # Index: DFD right after the level index, key/value data after it, SGD (unused here) after that.
-        self._range("DFD", dfd_off, dfd_len)
-        if dfd_off < index_end:
-            self.fail(f"dfdByteOffset {dfd_off} overlaps the header or level index")
-        if dfd_off % 4:
-            self.fail(f"dfdByteOffset {dfd_off} is not 4-byte aligned")
-        if kvd_len == 0 and kvd_off != 0:
+    def _check_sections(self, h: _Header) -> None:
+        """The DFD right after the level index, key/value data after it, SGD (BasisLZ only) after that."""
+        self._range("DFD", h.dfd_off, h.dfd_len)
+        if h.dfd_off < h.index_end:
+            self.fail(f"dfdByteOffset {h.dfd_off} overlaps the header or level index")
+        if h.dfd_off % 4:
+            self.fail(f"dfdByteOffset {h.dfd_off} is not 4-byte aligned")
+        if h.kvd_len == 0 and h.kvd_off != 0:
             self.fail("kvdByteOffset must be 0 when kvdByteLength is 0")
-        if kvd_len:
-            self._range("key/value data", kvd_off, kvd_len)
-            if kvd_off != dfd_off + dfd_len:
-                self.fail(f"key/value data at {kvd_off} does not follow the DFD (ends at {dfd_off + dfd_len})")
-        if sgd_len == 0 and sgd_off != 0:
+        if h.kvd_len:
+            self._range("key/value data", h.kvd_off, h.kvd_len)
+            if h.kvd_off != h.dfd_off + h.dfd_len:
+                self.fail(f"key/value data at {h.kvd_off} does not follow the DFD (ends at {h.dfd_off + h.dfd_len})")
+        if h.sgd_len == 0 and h.sgd_off != 0:
             self.fail("sgdByteOffset must be 0 when sgdByteLength is 0")
-        if sgd_len:
-            if scheme != 1:
-                self.fail(f"supercompression global data present with scheme {SUPERCOMPRESSION[scheme]}")
-            self._range("supercompression global data", sgd_off, sgd_len)
-        elif scheme == 1:
+        if h.sgd_len:
+            if h.scheme != 1:
+                self.fail(f"supercompression global data present with scheme {SUPERCOMPRESSION[h.scheme]}")
+            self._range("supercompression global data", h.sgd_off, h.sgd_len)
+        elif h.scheme == 1:
             self.fail("BasisLZ needs supercompression global data")
 
-        name = _VK_BY_NUMBER.get(vk_format)
-        dfd = self._dfd(dfd_off, dfd_len, name, scheme)
-        key_values, raw_kv = self._kvd(kvd_off, kvd_len)
-        orientation = key_values.get("KTXorientation", "rdi" if kind == "3d" else "rd")
-        pattern = r"[rl][du][oi]" if kind == "3d" else r"[rl][du]"
-        if not re.fullmatch(pattern, orientation):
-            self.fail(f"KTXorientation {orientation!r} is not valid for a {kind} texture")
-
-        if name is not None and type_size != _type_size(name):
-            self.fail(f"typeSize {type_size} does not match {FORMATS[name].vk_name} (needs {_type_size(name)})")
+    def _levels(self, h: _Header, name: str | None, dfd: dict) -> tuple[list, list[int]]:
+        """The decoded levels (none for a format envbake does not decode) and their stored byte lengths,
+        each level's place and size checked against the index and the format."""
         block_bytes = FORMATS[name].bytes_per_texel if name else dfd["bytes_plane"][0]
         block_dims = [b + 1 for b in dfd["texel_block_dimension"][:3]]
-        align = math.lcm(block_bytes, 4) if (scheme == 0 and block_bytes) else 1
-
-        layout = _Layout(width, height, depth)
+        align = math.lcm(block_bytes, 4) if (h.scheme == 0 and block_bytes) else 1
         levels, byte_lengths = [], []
         previous_offset = None
-        for i, (offset, length, uncompressed_len) in enumerate(index):
+        for i, (offset, length, uncompressed_len) in enumerate(h.index):
             self._range(f"level {i}", offset, length)
-            if offset < kvd_off + kvd_len or offset < dfd_off + dfd_len or offset < index_end:
+            if offset < h.kvd_off + h.kvd_len or offset < h.dfd_off + h.dfd_len or offset < h.index_end:
                 self.fail(f"level {i} at byte {offset} overlaps the header, DFD or key/value data")
             if offset % align:
                 self.fail(f"level {i} at byte {offset} is not aligned to {align} bytes")
             if previous_offset is not None and offset + length > previous_offset:
                 self.fail(f"level {i} is not stored before level {i - 1} (levels go smallest first)")
             previous_offset = offset
-            expected = self._level_bytes(kind, layout, i, faces, block_dims, block_bytes)
-            if scheme == 0 and uncompressed_len != length:
+            expected = _level_bytes(h, i, block_dims, block_bytes)
+            if h.scheme == 0 and uncompressed_len != length:
                 self.fail(f"level {i}: uncompressedByteLength {uncompressed_len} != byteLength {length}")
-            if scheme != 1 and expected is not None and uncompressed_len != expected:
-                self.fail(f"level {i} holds {uncompressed_len} bytes; {width}x{height} "
-                          f"{_vk_name(vk_format)} needs {expected}")
+            if h.scheme != 1 and expected is not None and uncompressed_len != expected:
+                self.fail(f"level {i} holds {uncompressed_len} bytes; {h.width}x{h.height} "
+                          f"{_vk_name(h.vk_format)} needs {expected}")
             byte_lengths.append(length)
             if name is None:
                 continue
-            raw = self._inflate(i, d[offset:offset + length], scheme, uncompressed_len)
-            shape = _level_shape(kind, layout, i, FORMATS[name].channels)
+            raw = self._inflate(i, self.data[offset:offset + length], h.scheme, uncompressed_len)
+            shape = level_shape(h.kind, h.width, h.height, h.depth, i, FORMATS[name].channels)
             levels.append(texels.decode(name, raw, shape))
-
-        texture = None
-        if name is not None:
-            metadata = {k: v for k, v in key_values.items() if not k.lower().startswith("ktx")}
-            texture = Texture(kind, levels, name, metadata=metadata)
-        return {
-            "container": "ktx2", "type": kind, "width": width, "height": height, "depth": depth,
-            "faces": faces, "format": name or _vk_name(vk_format), "key_values": key_values,
-            "levels": levels, "texture": texture,
-            "vk_format": vk_format, "vk_format_name": _vk_name(vk_format),
-            "supercompression": SUPERCOMPRESSION[scheme], "orientation": orientation,
-            "type_size": type_size, "dfd": dfd, "level_byte_lengths": byte_lengths,
-            "level_count": level_count,
-        }
+        return levels, byte_lengths
 
     # -- pieces -----------------------------------------------------------------------------------
 
@@ -490,41 +480,20 @@ class _Ktx2Reader:
                           f"sampleUpper 0x{got.upper:08x}) does not describe {fmt.vk_name}")
         return dfd
 
-    def _kvd(self, offset: int, length: int) -> tuple[dict, dict]:
-        d, pos, end = self.data, offset, offset + length
-        values, raw, keys = {}, {}, []
-        while pos < end:
-            if pos + 4 > end:
-                self.fail("key/value data ends inside an entry's length")
-            (n,) = struct.unpack_from("<I", d, pos)
-            if n < 2 or pos + 4 + n > end:
-                self.fail(f"key/value entry at byte {pos} has a bad keyAndValueByteLength {n}")
-            entry = d[pos + 4:pos + 4 + n]
-            nul = entry.find(b"\0")
-            if nul <= 0:
-                self.fail(f"key/value entry at byte {pos} has no NUL-terminated key")
+    def _kvd(self, offset: int, length: int) -> dict[str, str]:
+        values, keys = {}, []
+        entries, end = key_value_entries(self.data, offset, offset + length, "<", self.fail)
+        for pos, key, value in entries:
             try:
-                key = entry[:nul].decode("utf-8")
+                keys.append(key.decode("utf-8"))
             except UnicodeDecodeError:
                 self.fail(f"key/value entry at byte {pos} has a key that is not UTF-8")
-            value = entry[nul + 1:]
-            keys.append(key)
-            raw[key] = value
-            values[key] = _value_text(value)
-            pos += 4 + n + (-n % 4)
-        if pos != end:
+            values[keys[-1]] = value_text(value)
+        if end != offset + length:
             self.fail("kvdByteLength does not end on an entry boundary")
         if keys != sorted(keys) or len(set(keys)) != len(keys):
             self.fail(f"key/value data is not sorted by key with each key once: {keys}")
-        return values, raw
-
-    def _level_bytes(self, kind, layout, i, faces, block_dims, block_bytes) -> int | None:
-        if not block_bytes:
-            return None
-        w, h = max(1, layout.width >> i), max(1, layout.height >> i)
-        z = max(1, layout.depth >> i) if kind == "3d" else 1
-        blocks = (-(-w // block_dims[0])) * (-(-h // block_dims[1])) * (-(-z // block_dims[2]))
-        return blocks * block_bytes * faces
+        return values
 
     def _inflate(self, i: int, raw: bytes, scheme: int, uncompressed_len: int) -> bytes:
         """The level's bytes. The output grows only as the stream yields it and stops one piece past
@@ -560,134 +529,6 @@ class _Ktx2Reader:
 _INFLATE_PIECE = 1 << 20  # bytes a supercompressed level is inflated by
 
 
-def _value_text(value: bytes) -> str:
-    """A key/value value as text: a NUL-terminated UTF-8 string without its NUL, else hex."""
-    text = value[:-1] if value.endswith(b"\0") else value
-    try:
-        s = text.decode("utf-8")
-        if "\0" not in s:
-            return s
-    except UnicodeDecodeError:
-        pass
-    return "0x" + value.hex()
-
-
 def _vk_name(vk_format: int) -> str:
     name = _VK_BY_NUMBER.get(vk_format)
     return FORMATS[name].vk_name if name else f"VkFormat {vk_format}"
-
-
-# ------------------------------------------------------------------------------------------------
-# KTX 1.1
-
-# glInternalformat -> (our format name or None, channels, component dtype or packed name)
-_GL_FORMATS = {
-    0x881A: ("rgba16f", 4, "<f2"), 0x8814: ("rgba32f", 4, "<f4"),
-    0x822F: ("rg16f", 2, "<f2"), 0x8230: ("rg32f", 2, "<f4"),
-    0x822D: ("r16f", 1, "<f2"), 0x822E: ("r32f", 1, "<f4"),
-    0x881B: ("GL_RGB16F", 3, "<f2"), 0x8815: ("GL_RGB32F", 3, "<f4"),
-    0x8C3D: ("rgb9e5", 3, "packed"), 0x8C3A: ("b10g11r11", 3, "packed"),
-    0x8229: ("r8", 1, "u1"),
-}
-
-
-def _read_ktx1(path: Path, d: bytes) -> dict:
-    def fail(problem):
-        raise InputError(path, f"invalid KTX1: {problem}")
-
-    if len(d) < 12 or d[:12] != KTX1_IDENTIFIER:
-        fail("bad identifier (not a KTX 1.1 file)")
-    if len(d) < 64:
-        fail(f"truncated header ({len(d)} bytes, needs 64)")
-    (endianness,) = struct.unpack_from("<I", d, 12)
-    if endianness == 0x04030201:
-        e = "<"
-    elif endianness == 0x01020304:
-        e = ">"
-    else:
-        fail(f"bad endianness word 0x{endianness:08x}")
-    (gl_type, gl_type_size, gl_format, gl_internal, gl_base, width, height, depth, array_elements,
-     faces, mip_levels, kv_bytes) = struct.unpack_from(e + "12I", d, 16)
-    if width == 0:
-        fail("pixelWidth is 0")
-    if faces not in (1, 6):
-        fail(f"numberOfFaces {faces} (must be 1 or 6)")
-    if array_elements:
-        raise InputError(path, "KTX1 array textures are not supported")
-    if height == 0:
-        raise InputError(path, "1D KTX1 textures are not supported")
-    if faces == 6 and (width != height or depth != 0):
-        fail(f"a cube map needs square faces and pixelDepth 0, not {width}x{height}x{depth}")
-    kind = "cube" if faces == 6 else ("3d" if depth else "2d")
-    levels_n = max(1, mip_levels)
-    if levels_n > _max_levels(width, height, depth):
-        fail(f"numberOfMipmapLevels {mip_levels} is more than a {width}x{height} texture can have")
-
-    pos, kv_end = 64, 64 + kv_bytes
-    if kv_end > len(d):
-        fail("key/value data runs past the end of the file")
-    key_values = {}
-    while pos < kv_end:
-        if pos + 4 > kv_end:
-            fail("key/value data ends inside an entry's length")
-        (n,) = struct.unpack_from(e + "I", d, pos)
-        if pos + 4 + n > kv_end:
-            fail(f"key/value entry at byte {pos} runs past bytesOfKeyValueData")
-        entry = d[pos + 4:pos + 4 + n]
-        nul = entry.find(b"\0")
-        if nul <= 0:
-            fail(f"key/value entry at byte {pos} has no NUL-terminated key")
-        key_values[entry[:nul].decode("utf-8", "replace")] = _value_text(entry[nul + 1:])
-        pos += 4 + n + (-n % 4)
-
-    known = _GL_FORMATS.get(gl_internal)
-    name = known[0] if known and known[0] in FORMATS else None
-    layout = _Layout(width, height, depth)
-    levels = []
-    pos = kv_end
-    for i in range(levels_n):
-        if pos + 4 > len(d):
-            fail(f"truncated before level {i}'s imageSize")
-        (image_size,) = struct.unpack_from(e + "I", d, pos)
-        pos += 4
-        # For a non-array cube map imageSize is one face, and each face has cubePadding to 4 bytes.
-        face_stride = image_size + (-image_size % 4)
-        stored = face_stride * 6 if faces == 6 else image_size
-        if pos + stored > len(d):
-            fail(f"level {i} ({stored} bytes) runs past the end of the file")
-        if known:
-            _, channels, dtype = known
-            texel = 4 if dtype == "packed" else np.dtype(dtype).itemsize * channels
-            shape = _level_shape(kind, layout, i, channels)
-            texels_per_image = math.prod(shape[1:-1] if faces == 6 else shape[:-1])  # exact: np.prod wraps at 2^63
-            if texels_per_image * texel != image_size:
-                fail(f"level {i} imageSize {image_size}; {width}x{height} needs {texels_per_image * texel}"
-                     f"{' per face' if faces == 6 else ''}")
-            if faces == 6:
-                chunk = b"".join(d[pos + f * face_stride:pos + f * face_stride + image_size] for f in range(6))
-            else:
-                chunk = d[pos:pos + image_size]
-            levels.append(_decode_gl(chunk, known, shape, e))
-        pos += stored + (-stored % 4)
-
-    texture = Texture(kind, levels, name, metadata={}) if name else None
-    orientation = key_values.get("KTXorientation", "")
-    return {
-        "container": "ktx1", "type": kind, "width": width, "height": height,
-        "depth": depth if kind == "3d" else 0, "faces": faces,
-        "format": name or (known[0] if known else f"glInternalformat 0x{gl_internal:04X}"),
-        "key_values": key_values, "levels": levels, "texture": texture,
-        "gl_internal_format": gl_internal, "gl_format": gl_format, "gl_type": gl_type,
-        "gl_type_size": gl_type_size, "endianness": "little" if e == "<" else "big",
-        "orientation": orientation, "level_count": mip_levels,
-    }
-
-
-def _decode_gl(chunk: bytes, known, shape, endian: str) -> np.ndarray:
-    name, channels, dtype = known
-    if dtype == "packed":
-        words = np.frombuffer(chunk, endian + "u4").astype("<u4").tobytes()
-        return texels.decode(name, words, shape)
-    if dtype == "u1":
-        return (np.frombuffer(chunk, np.uint8).astype(np.float32) / 255.0).reshape(shape)
-    return np.frombuffer(chunk, endian + dtype[1:]).astype(np.float32).reshape(shape)

@@ -43,6 +43,7 @@ import numpy as np
 from . import __version__, containers, runtime
 from .errors import InputError, OptionError
 from .fileio import atomic_path, refuse_inputs, write_bytes, write_json
+from .imageio import png_bytes, write_png
 from .options import NDFS
 
 log = logging.getLogger("envbake")
@@ -688,40 +689,17 @@ def _label(image: np.ndarray, x: int, y: int, text: str, size: int = 13) -> None
     region[:] = np.maximum((region.astype(np.uint16) * 2 // 5).astype(np.uint8), patch)
 
 
-def _png_bytes(image: np.ndarray) -> bytes:
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "image.png"
-        _write_png(path, image)
-        return path.read_bytes()
-
-
-def _write_png(path: Path, image: np.ndarray) -> None:
-    import OpenImageIO as oiio
-
-    h, w = image.shape[:2]
-    out = oiio.ImageOutput.create(str(path))
-    if out is None or not out.open(str(path), oiio.ImageSpec(w, h, 3, "uint8")):
-        raise InputError(path, f"cannot write PNG ({oiio.geterror().strip()})")
-    try:
-        if not out.write_image(np.ascontiguousarray(image)):
-            raise InputError(path, f"cannot write PNG ({out.geterror().strip()})")
-    finally:
-        out.close()
-
-
 def _write(output: Path, image: np.ndarray, figures: dict) -> None:
     if output.suffix.lower() == ".html":
         write_bytes(output, _html_page(output, image, figures).encode())
         return
     with atomic_path(output) as tmp:
-        _write_png(tmp, image)
+        write_png(tmp, image)
     write_json(output.with_suffix(".json"), figures)
 
 
 def _html_page(output: Path, image: np.ndarray, figures: dict) -> str:
-    data = base64.b64encode(_png_bytes(image)).decode()
+    data = base64.b64encode(png_bytes(image)).decode()
     title = f"envbake preview: {figures['kind']} — {figures['input']}"
     return (f"<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>{html.escape(title)}</title>\n"
             "<style>body{font-family:sans-serif;background:#222;color:#ddd;margin:1em}"
@@ -756,11 +734,11 @@ def _html_table(figures: dict) -> str:
 def _read_levels(path: Path, kind: str) -> list[np.ndarray]:
     """The texture's levels in envbake's layout (an EXR cube resampled from its N x 6N strip), all finite."""
     data = containers.read(path)
-    if data.get("type") != kind:
-        raise InputError(path, f"is a {data.get('type')} texture, the preview needs a {kind} texture")
-    if data["texture"] is None:
-        raise InputError(path, f"holds {data['format']} texels, which envbake does not decode")
-    levels = [np.asarray(level, np.float32) for level in data["texture"].levels]
+    if data.kind != kind:
+        raise InputError(path, f"is a {data.kind} texture, the preview needs a {kind} texture")
+    if data.texture is None:
+        raise InputError(path, f"holds {data.format} texels, which envbake does not decode")
+    levels = [np.asarray(level, np.float32) for level in data.texture.levels]
     bad = sum(int(np.count_nonzero(~np.isfinite(level))) for level in levels)
     if bad:
         raise InputError(path, f"holds {bad} NaN or infinite values")

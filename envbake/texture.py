@@ -1,4 +1,5 @@
-"""texture: the in-memory texture every stage returns and every container writer takes.
+"""texture: the in-memory texture every stage returns and every container writer takes, and the
+description of a texture file every container reader returns.
 
 Levels are float32 numpy arrays (or, for the half formats, float16 ones already encoded as
 formats.to_half does), level 0 first, channels last:
@@ -11,6 +12,7 @@ The texel format (and so the channel count C) is named by a key of envbake.forma
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -57,3 +59,50 @@ class Texture:
     @property
     def channels(self) -> int:
         return FORMATS[self.format].channels
+
+
+@dataclass(frozen=True)
+class TextureFile:
+    """What a container reader found in a file (envbake.containers.read).
+
+    `format` is envbake's name, or the container's own name for formats envbake does not decode
+    (then `texture` is None). `levels` are the decoded float32 levels as the file stores them,
+    shaped as above, except that an EXR cube keeps OpenEXR's stacked N x 6N layout; `texture` holds
+    them in envbake's layout. `extras` holds the container's own facts, JSON-ready but for numpy
+    scalars (ktx2: vk_format, supercompression, dfd, ...; dds: dxgi_format, mip_count; ...).
+    """
+
+    path: Path
+    container: str                  # ktx2, ktx1, dds, exr
+    kind: str                       # 2d, cube, 3d
+    width: int
+    height: int
+    depth: int                      # 0 unless 3d
+    faces: int
+    format: str
+    key_values: dict[str, str]
+    levels: list[np.ndarray]
+    texture: Texture | None
+    extras: dict = field(default_factory=dict)
+
+    def facts(self) -> dict:
+        """The container facts in the order `envbake info` reports them (no texels)."""
+        return {"container": self.container, "type": self.kind, "width": self.width, "height": self.height,
+                "depth": self.depth, "faces": self.faces, "format": self.format,
+                "key_values": self.key_values, **self.extras}
+
+
+def max_levels(width: int, height: int, depth: int = 0) -> int:
+    """Levels of a full mip chain: one per halving of the largest dimension, down to 1."""
+    return max(width, height, depth, 1).bit_length()
+
+
+def level_shape(kind: str, width: int, height: int, depth: int, level: int, channels: int) -> tuple:
+    """Shape of mip level `level` of a texture whose level 0 is width x height (x depth): each
+    dimension halved (floor), at least 1, laid out as above."""
+    w, h = max(1, width >> level), max(1, height >> level)
+    if kind == "cube":
+        return (6, h, w, channels)
+    if kind == "3d":
+        return (max(1, depth >> level), h, w, channels)
+    return (h, w, channels)

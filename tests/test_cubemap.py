@@ -36,7 +36,7 @@ def direction_coded(width: int) -> np.ndarray:
 def bake_levels(src, size, tmp_path, fmt="rgba32f", **kw):
     out = tmp_path / f"cube_{size}.ktx2"
     cubemap.cubemap(src, out, CubemapOptions(face_size=size, format=fmt, **kw))
-    return containers.read(out)["levels"], out
+    return containers.read(out).levels, out
 
 
 def test_direction_coded_faces(tmp_path):

@@ -287,12 +287,12 @@ def test_read_round_trip(tmp_path, kind, fmt):
     dds.encode(tex)
     dds.write(path, tex)
     info = containers.read(path)
-    assert info["container"] == "dds" and info["type"] == kind and info["format"] == fmt
-    assert info["dxgi_format"] == DXGI_FORMAT[fmt] and info["mip_count"] == 3
-    assert (info["width"], info["height"]) == (tex.width, tex.height)
-    assert info["depth"] == tex.depth and info["faces"] == tex.faces and info["key_values"] == {}
-    assert len(info["levels"]) == 3
-    for got, level in zip(info["levels"], tex.levels):
+    assert info.container == "dds" and info.kind == kind and info.format == fmt
+    assert info.extras["dxgi_format"] == DXGI_FORMAT[fmt] and info.extras["mip_count"] == 3
+    assert (info.width, info.height) == (tex.width, tex.height)
+    assert info.depth == tex.depth and info.faces == tex.faces and info.key_values == {}
+    assert len(info.levels) == 3
+    for got, level in zip(info.levels, tex.levels):
         assert got.dtype == np.float32 and got.shape == level.shape
         if fmt == "rgb9e5":      # shared exponent: 9-bit mantissas scaled to the largest channel
             assert np.all(np.abs(got - level) <= level.max(axis=-1, keepdims=True) / 256)
@@ -300,7 +300,7 @@ def test_read_round_trip(tmp_path, kind, fmt):
             np.testing.assert_allclose(got, level, rtol=2 ** -6, atol=1e-6)
         else:
             np.testing.assert_array_equal(got, stored(level, fmt))
-    assert info["texture"].kind == kind and info["texture"].format == fmt
+    assert info.texture.kind == kind and info.texture.format == fmt
 
 
 def test_output_is_deterministic_and_atomic(tmp_path):
@@ -331,7 +331,7 @@ def test_writer_rejects_a_chain_dds_cannot_describe(tmp_path):
 def test_non_power_of_two_chain_round_trips(tmp_path):
     tex = make_texture("2d", "r32f", 3, size=(5, 7, 1))   # 7x5, 3x2, 1x1 (floor, at least 1)
     path = dds.write(tmp_path / "npot.dds", tex)
-    got = dds.read(path)["levels"]
+    got = dds.read(path).levels
     assert [g.shape for g in got] == [(5, 7, 1), (2, 3, 1), (1, 1, 1)]
     for g, level in zip(got, tex.levels):
         np.testing.assert_array_equal(g, level)
@@ -380,4 +380,4 @@ def test_good_file_is_accepted(tmp_path):
     """The BROKEN cases start from a file the reader accepts (else they would prove nothing)."""
     path = tmp_path / "good.dds"
     path.write_bytes(GOOD)
-    assert dds.read(path)["mip_count"] == 3
+    assert dds.read(path).extras["mip_count"] == 3

@@ -142,8 +142,8 @@ def test_latlong_maps_put_openexr_a_quarter_turn_from_envbake():
     y, x = np.meshgrid(np.arange(h, dtype=np.float64), np.arange(w, dtype=np.float64), indexing="ij")
     exr_dirs = exr_latlong_direction(w, h, x, y)
     envbake_dirs = cube.equirect_direction(x / (w - 1), y / (h - 1))
-    np.testing.assert_allclose(exr.exr_to_envbake(exr_dirs), envbake_dirs, atol=1e-6)
-    np.testing.assert_allclose(exr.envbake_to_exr(envbake_dirs), exr_dirs, atol=1e-6)
+    np.testing.assert_allclose(cube.exr_to_envbake(exr_dirs), envbake_dirs, atol=1e-6)
+    np.testing.assert_allclose(cube.envbake_to_exr(envbake_dirs), exr_dirs, atol=1e-6)
     np.testing.assert_allclose(np.stack([exr_to_envbake(d) for d in exr_dirs.reshape(-1, 3)]),
                                envbake_dirs.reshape(-1, 3), atol=1e-6)
     np.testing.assert_allclose(cube.rotate_y(exr_dirs, 90.0), envbake_dirs, atol=1e-6)
@@ -363,11 +363,11 @@ def test_read_cube_round_trip(tmp_path):
     gl = gl_mip_chain(direction_cube(n))
     path = containers.write(tmp_path / "sky.exr", Texture("cube", gl, "rgba32f"))
     info = containers.read(path)
-    assert info["container"] == "exr" and info["type"] == "cube" and info["envmap"] == "cube"
-    assert (info["width"], info["height"], info["faces"], info["format"]) == (n, n, 6, "rgba32f")
-    assert [lvl.shape for lvl in info["levels"]][:2] == [(96, 16, 4), (48, 8, 4)]
-    assert len(info["levels"]) == 7
-    tex = info["texture"]
+    assert info.container == "exr" and info.kind == "cube" and info.extras["envmap"] == "cube"
+    assert (info.width, info.height, info.faces, info.format) == (n, n, 6, "rgba32f")
+    assert [lvl.shape for lvl in info.levels][:2] == [(96, 16, 4), (48, 8, 4)]
+    assert len(info.levels) == 7
+    tex = info.texture
     assert tex.kind == "cube" and len(tex.levels) == 5
     # Back in GL layout: each texel holds (close to) its own direction again.
     err = angle_errors(tex.levels[0], cube.texel_directions(n)) / (2.0 / n)
@@ -377,9 +377,9 @@ def test_read_cube_round_trip(tmp_path):
 def test_read_2d_and_foreign_layouts(tmp_path):
     img = np.arange(24 * 2, dtype=np.float32).reshape(4, 6, 2)
     info = exr.read(exr.write(tmp_path / "rg.exr", Texture("2d", [img], "rg32f")))
-    assert (info["type"], info["format"], info["width"], info["height"]) == ("2d", "rg32f", 6, 4)
-    np.testing.assert_array_equal(info["levels"][0], img)
-    np.testing.assert_array_equal(info["texture"].levels[0], img)
+    assert (info.kind, info.format, info.width, info.height) == ("2d", "rg32f", 6, 4)
+    np.testing.assert_array_equal(info.levels[0], img)
+    np.testing.assert_array_equal(info.texture.levels[0], img)
 
     # An RGB half file written by OIIO itself: not one of envbake's formats, so no Texture.
     path = tmp_path / "rgb.exr"
@@ -389,7 +389,7 @@ def test_read_2d_and_foreign_layouts(tmp_path):
     out.close()
     del out
     info = exr.read(path)
-    assert info["format"] == "rgb16f" and info["texture"] is None and info["channel_names"] == ["R", "G", "B"]
+    assert info.format == "rgb16f" and info.texture is None and info.extras["channel_names"] == ["R", "G", "B"]
 
 
 def test_unreadable_files_are_invalid_exr(tmp_path):
@@ -425,7 +425,7 @@ def test_a_failed_write_leaves_no_file(tmp_path, monkeypatch):
         tmp.write_bytes(b"\x76\x2f\x31\x01 half an EXR")
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(exr, "_write_images", fail_half_way)
+    monkeypatch.setattr(exr.imageio, "write_exr", fail_half_way)
     with pytest.raises(RuntimeError):
         exr.write(target, Texture("cube", [direction_cube(4)], "rgba16f"))
     assert target.read_bytes() == b"previous"  # the old file is untouched, no temp file is left
@@ -588,8 +588,8 @@ def test_fuzzed_cube_exr_is_refused_or_read(tmp_path):
                 outcomes["read"] += 1
                 read_by.append(read)
                 if read is exr.read:
-                    assert len(result["levels"]) == len(result["level_sizes"]) >= 1
-                    for (w, h), level in zip(result["level_sizes"], result["levels"]):
+                    assert len(result.levels) == len(result.extras["level_sizes"]) >= 1
+                    for (w, h), level in zip(result.extras["level_sizes"], result.levels):
                         assert level.shape[:2] == (h, w)
                 else:
                     pixels = result.faces if result.faces is not None else result.equirect

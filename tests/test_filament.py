@@ -11,7 +11,7 @@ import json
 import numpy as np
 
 from envbake import cube
-from envbake.ktx2 import read_ktx1
+from envbake.ktx1 import read as read_ktx1
 from tests.web.browser import WEB, decode_f32, require_browser, run_page
 
 from .conftest import run_cli
@@ -69,7 +69,7 @@ def test_filament_loads_the_preset_and_its_skybox_shows_the_hdri_unmirrored(tmp_
         assert spearman(pixels[:, c], cmgen_frame[:, c]) > 0.99, (c, spearman(pixels[:, c], cmgen_frame[:, c]))
     unturned = [spearman(pixels[:, c], dirs[:, c]) for c in range(3)]
     assert min(unturned) < 0.5, unturned
-    sh = np.array([[float(v) for v in line.split()] for line in read_ktx1(ibl)["key_values"]["sh"].strip().split("\n")])
+    sh = np.array([[float(v) for v in line.split()] for line in read_ktx1(ibl).key_values["sh"].strip().split("\n")])
     np.testing.assert_allclose(np.array(got["sh"]).reshape(9, 3), sh, rtol=1e-6)
 
 
@@ -255,7 +255,7 @@ def test_filament_spheres_match_envbakes_reference(tmp_path):
     assert max(errors.values()) < 0.05, errors
 
     # the diffuse term from the sh key against envbake's irradiance cube (E / pi)
-    irradiance = containers.read(tmp_path / "envbake" / "irradiance.ktx2")["levels"][0][..., :3]
+    irradiance = containers.read(tmp_path / "envbake" / "irradiance.ktx2").levels[0][..., :3]
     a, b = lut_at(table, np.maximum(nv, 0.0), 1.0)
     diffuse = (frame_of(spheres, "dielectric_1.0") - frame_of(spheres, "black_1.0"))[..., :3] / scale
     diffuse = luminance(diffuse / DIELECTRIC_BASE)[inner] / (1.0 - (0.04 * a + b))[inner]

@@ -878,8 +878,8 @@ def test_ktx2_zstd_and_zlib_levels_still_read(tmp_path):
             data = body
         (tmp_path / "z.ktx2").write_bytes(bytes(data))
         got = ktx2.read(tmp_path / "z.ktx2")
-        assert got["supercompression"] == ("zstd" if scheme == 2 else "zlib")
-        for a, b in zip(got["levels"], tex.levels):
+        assert got.extras["supercompression"] == ("zstd" if scheme == 2 else "zlib")
+        for a, b in zip(got.levels, tex.levels):
             np.testing.assert_array_equal(a, b)
 
 
@@ -901,8 +901,8 @@ def test_dds_and_ktx1_sizes_beyond_int64_are_rejected(tmp_path):
     struct.pack_into("<3I", ktx1, 36, 1 << 22, 1 << 22, 1 << 20)  # width height depth: 2^64 texels
     (tmp_path / "huge.ktx").write_bytes(bytes(ktx1))
     with pytest.raises(InputError, match="imageSize 0"):
-        from envbake import ktx2
-        ktx2.read_ktx1(tmp_path / "huge.ktx")
+        from envbake import ktx1 as ktx1_container
+        ktx1_container.read(tmp_path / "huge.ktx")
 
 
 def test_info_reports_non_finite_texels_in_strict_json(tmp_path):

@@ -109,7 +109,7 @@ def test_pack_decodes_every_half_exactly_at_unaligned_rows():
 def _gl_faces_from_ktx2(path) -> list:
     from envbake import containers
 
-    return containers.read(path)["levels"]
+    return containers.read(path).levels
 
 
 @pytest.mark.parametrize("name", ["sunset", "synthetic"])
@@ -170,7 +170,7 @@ def test_exrenvmap_cube_prefilters_as_its_latlong_source(tmp_path):
     manifest = json.loads((out["cube"] / "manifest.json").read_text())
     assert manifest["source"]["layout"] == "cube"
     for name in ("specular.ktx2", "irradiance.ktx2"):
-        a, b = (containers.read(out[label] / name)["levels"] for label in ("cube", "equirect"))
+        a, b = (containers.read(out[label] / name).levels for label in ("cube", "equirect"))
         for level, (x, y) in enumerate(zip(a, b)):
             err = median_relative_error(x, y)
             assert err < 0.02, f"{name} level {level}: median luminance error {err:.2%}"

@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 import zstandard
 
-from envbake import __version__, containers, formats, ktx2
+from envbake import __version__, containers, formats, ktx1, ktx2
 from envbake.errors import InputError
 from envbake.texture import Texture
 
@@ -207,17 +207,17 @@ def test_ktx_parse_reads_what_we_wrote_and_so_does_our_reader(tmp_path, fmt, sha
 
     # Our reader, on the same file: the values the level bytes hold.
     for r in (ktx2.read(path), containers.read(path)):
-        assert (r["container"], r["type"], r["format"]) == ("ktx2", kind, fmt)
-        assert (r["width"], r["height"], r["depth"], r["faces"]) == (w, h, d, 6 if kind == "cube" else 1)
-        assert r["vk_format"] == VK_FORMAT[fmt] and r["supercompression"] == ("zstd" if zstd else "none")
-        assert r["orientation"] == ("rdi" if kind == "3d" else "rd")
-        assert r["key_values"]["envbakeTest"] == "hello" and r["key_values"]["KTXwriter"] == f"envbake {__version__}"
-        assert len(r["levels"]) == n
-        for a, b, want in zip(r["levels"], tex.levels, expected):
+        assert (r.container, r.kind, r.format) == ("ktx2", kind, fmt)
+        assert (r.width, r.height, r.depth, r.faces) == (w, h, d, 6 if kind == "cube" else 1)
+        assert r.extras["vk_format"] == VK_FORMAT[fmt] and r.extras["supercompression"] == ("zstd" if zstd else "none")
+        assert r.extras["orientation"] == ("rdi" if kind == "3d" else "rd")
+        assert r.key_values["envbakeTest"] == "hello" and r.key_values["KTXwriter"] == f"envbake {__version__}"
+        assert len(r.levels) == n
+        for a, b, want in zip(r.levels, tex.levels, expected):
             assert a.dtype == np.float32 and a.shape == b.shape
             np.testing.assert_array_equal(a, _decode_here(fmt, want, b.shape))
-        assert r["texture"].kind == kind and r["texture"].format == fmt
-        assert r["texture"].metadata == {"envbakeTest": "hello"}
+        assert r.texture.kind == kind and r.texture.format == fmt
+        assert r.texture.metadata == {"envbakeTest": "hello"}
 
 
 def _decode_here(fmt, data, shape):
@@ -343,7 +343,7 @@ def _breakages(data):
 
 def test_reader_rejects_broken_files(tmp_path):
     data = _good(tmp_path)
-    assert ktx2.read(tmp_path / "good.ktx2")["type"] == "cube"
+    assert ktx2.read(tmp_path / "good.ktx2").kind == "cube"
     names = []
     for name, broken in _breakages(data):
         p = tmp_path / "broken.ktx2"
@@ -409,10 +409,10 @@ def test_ktx1_reader_on_hand_built_files(tmp_path):
     p = tmp_path / "rgb16f.ktx"
     p.write_bytes(ktx1_file(GL_HALF_FLOAT, 2, GL_RGB, GL_RGB16F, 5, 3, 1, [[a.tobytes()] for a in lv]))
     r = containers.read(p)
-    assert (r["container"], r["type"], r["width"], r["height"], r["faces"]) == ("ktx1", "2d", 5, 3, 1)
-    assert r["format"] == "GL_RGB16F" and r["texture"] is None
-    assert r["key_values"]["KTXorientation"] == "S=r,T=d"
-    for a, b in zip(r["levels"], lv):
+    assert (r.container, r.kind, r.width, r.height, r.faces) == ("ktx1", "2d", 5, 3, 1)
+    assert r.format == "GL_RGB16F" and r.texture is None
+    assert r.key_values["KTXorientation"] == "S=r,T=d"
+    for a, b in zip(r.levels, lv):
         np.testing.assert_array_equal(a, b.astype(np.float32))
 
     # Cube R16F 3x3 with 2 levels: 18-byte faces, so each face gets cubePadding.
@@ -420,22 +420,22 @@ def test_ktx1_reader_on_hand_built_files(tmp_path):
              for i in range(2)]
     p = tmp_path / "cube.ktx"
     p.write_bytes(ktx1_file(GL_HALF_FLOAT, 2, GL_RED, GL_R16F, 3, 3, 6, [[f.tobytes() for f in fs] for fs in faces]))
-    r = ktx2.read_ktx1(p)
-    assert (r["type"], r["format"], r["texture"].kind) == ("cube", "r16f", "cube")
-    for a, fs in zip(r["levels"], faces):
+    r = ktx1.read(p)
+    assert (r.kind, r.format, r.texture.kind) == ("cube", "r16f", "cube")
+    for a, fs in zip(r.levels, faces):
         np.testing.assert_array_equal(a, np.stack(fs).astype(np.float32))
 
     # Big-endian RGBA32F 4x4 (1 level) and RGB9_E5 words.
     a = rng.uniform(0, 100, (4, 4, 4)).astype(np.float32)
     p = tmp_path / "be.ktx"
     p.write_bytes(ktx1_file(GL_FLOAT, 4, GL_RGBA, GL_RGBA32F, 4, 4, 1, [[a.astype(">f4").tobytes()]], endian=">"))
-    r = ktx2.read_ktx1(p)
-    assert r["endianness"] == "big" and r["format"] == "rgba32f"
-    np.testing.assert_array_equal(r["levels"][0], a)
+    r = ktx1.read(p)
+    assert r.extras["endianness"] == "big" and r.format == "rgba32f"
+    np.testing.assert_array_equal(r.levels[0], a)
     words = (256 | (128 << 9) | (64 << 18) | (16 << 27)) * np.ones((2, 2), "<u4")
     p = tmp_path / "e5.ktx"
     p.write_bytes(ktx1_file(GL_UNSIGNED_INT_5_9_9_9_REV, 4, GL_RGB, GL_RGB9_E5, 2, 2, 1, [[words.tobytes()]]))
-    np.testing.assert_array_equal(ktx2.read_ktx1(p)["levels"][0], np.tile([1.0, 0.5, 0.25], (2, 2, 1)))
+    np.testing.assert_array_equal(ktx1.read(p).levels[0], np.tile([1.0, 0.5, 0.25], (2, 2, 1)))
 
 
 def test_ktx1_reader_rejects_broken_files(tmp_path):
@@ -448,7 +448,7 @@ def test_ktx1_reader_rejects_broken_files(tmp_path):
         p = tmp_path / "bad.ktx"
         p.write_bytes(data)
         with pytest.raises(InputError, match="invalid KTX1"):
-            ktx2.read_ktx1(p)
+            ktx1.read(p)
 
 
 # -- the CLI writes files ktx-parse reads ------------------------------------------------------
@@ -462,8 +462,8 @@ def test_cubemap_cli_writes_a_valid_ktx2(tmp_path, extra):
     assert got["vkFormat"] == (123 if extra else 97)
     assert got["supercompressionScheme"] == (2 if extra else 0)
     r = ktx2.read(out)
-    assert r["type"] == "cube" and [lv.shape[1] for lv in r["levels"]] == [32, 16, 8, 4, 2, 1]
-    assert all(np.isfinite(lv).all() and (lv >= 0).all() for lv in r["levels"])
+    assert r.kind == "cube" and [lv.shape[1] for lv in r.levels] == [32, 16, 8, 4, 2, 1]
+    assert all(np.isfinite(lv).all() and (lv >= 0).all() for lv in r.levels)
 
 
 def test_corrupt_bytes_give_input_errors_only(tmp_path):
@@ -471,7 +471,7 @@ def test_corrupt_bytes_give_input_errors_only(tmp_path):
     rng = np.random.default_rng(12)
     lv = np.zeros((4, 4, 4), np.float32)
     cases = [(ktx2.read, bytes(_good(tmp_path))), (ktx2.read, bytes(_good(tmp_path, zstd=3))),
-             (ktx2.read_ktx1, ktx1_file(GL_FLOAT, 4, GL_RGBA, GL_RGBA32F, 4, 4, 1, [[lv.tobytes()]]))]
+             (ktx1.read, ktx1_file(GL_FLOAT, 4, GL_RGBA, GL_RGBA32F, 4, 4, 1, [[lv.tobytes()]]))]
     p = tmp_path / "fuzz"
     for reader, data in cases:
         rejected = 0

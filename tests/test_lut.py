@@ -145,9 +145,9 @@ def test_lut_writes_ktx2_with_sidecar(tmp_path):
     out = tmp_path / "brdf_lut.ktx2"
     result = lut(out, LutOptions(size=64))
     data = containers.read(out)
-    assert data["type"] == "2d" and data["width"] == 64 and data["height"] == 64 and data["format"] == "rg16f"
-    assert data["key_values"].get("KTXorientation") == "rd"
-    level = data["levels"][0]
+    assert data.kind == "2d" and data.width == 64 and data.height == 64 and data.format == "rg16f"
+    assert data.key_values.get("KTXorientation") == "rd"
+    level = data.levels[0]
     expected = bake(LutOptions(size=64))
     np.testing.assert_allclose(level, expected.astype(np.float16).astype(np.float32), atol=0)
     assert result.texture.levels[0].shape == (64, 64, 2)
@@ -174,7 +174,7 @@ def test_cli_lut_other_containers(tmp_path, container, ext):
     out = tmp_path / f"brdf_lut{ext}"
     data = containers.read(out)
     expected = bake(LutOptions(size=32, format="rg32f", multiscatter=True, ndf="beckmann", geometry="schlick"))
-    np.testing.assert_allclose(data["levels"][0][..., :2], expected, atol=1e-7)
+    np.testing.assert_allclose(data.levels[0][..., :2], expected, atol=1e-7)
     side = json.loads((tmp_path / f"brdf_lut{ext}.json").read_text())
     assert side["multiscatter"] is True and side["ndf"] == "beckmann" and "Schlick" in side["geometry"]
 

@@ -243,7 +243,7 @@ def _numbers(obj, skip=("envbake_version", "source", "file", "path")):
 
 def _arrays(path: Path) -> list[np.ndarray]:
     if path.suffix in (".ktx2", ".dds", ".exr"):
-        return [np.asarray(level, np.float64) for level in containers.read(path)["levels"]]
+        return [np.asarray(level, np.float64) for level in containers.read(path).levels]
     if path.suffix == ".json":
         return [np.array(_numbers(json.loads(path.read_text())))]
     if path.suffix == ".npy":

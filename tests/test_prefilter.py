@@ -290,13 +290,13 @@ def test_cli_writes_the_set(sunset, tmp_path):
     assert len(manifest["sh9"]["radiance"]) == 9 and len(manifest["sh9"]["irradiance"][0]) == 3
     assert "Y00" in manifest["sh9"]["basis"]
     specular = containers.read(out / "specular.ktx2")
-    assert specular["type"] == "cube" and [lv.shape[1] for lv in specular["levels"]] == [32, 16, 8, 4, 2]
-    assert containers.read(out / "irradiance.ktx2")["width"] == 32
-    assert containers.read(out / "skybox.ktx2")["level_count"] == 6
+    assert specular.kind == "cube" and [lv.shape[1] for lv in specular.levels] == [32, 16, 8, 4, 2]
+    assert containers.read(out / "irradiance.ktx2").width == 32
+    assert containers.read(out / "skybox.ktx2").extras["level_count"] == 6
     # The file holds what the library computes (to half precision).
     chain = cubemap.bake(sunset, 32)
     levels = pf.bake_specular(chain, "ggx", 5, 64)
-    for got, want in zip(specular["levels"], levels):
+    for got, want in zip(specular.levels, levels):
         np.testing.assert_allclose(got, want, rtol=2e-3, atol=1e-4)
 
 

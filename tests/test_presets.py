@@ -12,7 +12,7 @@ import pytest
 
 from envbake import cube, cubemap, hdri
 from envbake import prefilter as pf
-from envbake.ktx2 import read_ktx1
+from envbake.ktx1 import read as read_ktx1
 from envbake.presets import BABYLON, FILAMENT, reframe
 
 from .conftest import HDRI_DIR, run_cli
@@ -65,13 +65,13 @@ def test_filament_files_as_cmgen_writes_them(tmp_path):
     # endianness, glType, glTypeSize, glFormat, glInternalFormat, glBaseInternalFormat, w, h, d, array, faces
     assert struct.unpack_from("<11I", data, 12) == (0x04030201, 0x8C3A, 1, 0x1907, 0x8C3A, 0x8C3A, 32, 32, 0, 0, 6)
     info = read_ktx1(ibl)
-    levels = info["texture"].levels
+    levels = info.texture.levels
     assert [lv.shape for lv in levels] == [(6, 32, 32, 3), (6, 16, 16, 3)]
-    sh = np.array([[float(v) for v in line.split()] for line in info["key_values"]["sh"].strip().split("\n")])
+    sh = np.array([[float(v) for v in line.split()] for line in info.key_values["sh"].strip().split("\n")])
     assert sh.shape == (9, 3)
     expect = 1.0 + FILAMENT_FRAME(cube.texel_directions(32))
     np.testing.assert_allclose(levels[0], expect, rtol=2 ** -6, atol=4e-3)  # R11F_G11F_B10F: 6/5-bit mantissas
-    sky_levels = read_ktx1(sky)["texture"].levels
+    sky_levels = read_ktx1(sky).texture.levels
     assert len(sky_levels) == 1 and np.array_equal(sky_levels[0], levels[0])
     run_cli("prefilter", src, "--preset", "filament", "--size", "32", "-o", tmp_path / "again", "-q", check=0)
     assert (tmp_path / "again" / "dirs_ibl.ktx").read_bytes() == data
@@ -86,7 +86,7 @@ def sunset_chain():
 def test_filament_levels_match_brute_force_in_its_frame(tmp_path, sunset_chain):
     """Level k at Filament direction N equals the brute-force GGX sum at envbake's frame·N with α = r_k²."""
     result = pf.prefilter(HDRI_DIR / "sunset.exr", tmp_path / "f", pf.PrefilterOptions(preset="filament", face_size=32))
-    levels = read_ktx1(result.paths["specular"])["texture"].levels
+    levels = read_ktx1(result.paths["specular"]).texture.levels
     roughness = FILAMENT.roughness(32)
     rng = np.random.default_rng(7)
     source = sunset_chain[0]
@@ -103,7 +103,7 @@ def test_filament_sh_is_the_irradiance_in_its_frame(tmp_path, sunset_chain):
     """Filament's shader evaluation of the 'sh' key matches the brute-force irradiance E/π at frame·N
     within 3 % (mean over the sphere) — Filament's own pre-scaled convention, in its own frame."""
     result = pf.prefilter(HDRI_DIR / "sunset.exr", tmp_path / "f", pf.PrefilterOptions(preset="filament", face_size=32))
-    text = read_ktx1(result.paths["specular"])["key_values"]["sh"]
+    text = read_ktx1(result.paths["specular"]).key_values["sh"]
     sh = np.array([[float(v) for v in line.split()] for line in text.strip().split("\n")])
     dirs = cube.texel_directions(8).reshape(-1, 3)
     got = filament_sh_eval(sh, dirs)

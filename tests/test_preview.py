@@ -194,7 +194,7 @@ def test_raw_and_r8_volumes_decode_like_ktx2(bakes, tmp_path):
 
 def test_lut_sheet_shows_both_channels(bakes):
     from envbake import containers
-    table = containers.read(bakes / "lut.ktx2")["levels"][0]
+    table = containers.read(bakes / "lut.ktx2").levels[0]
     result = pv.preview(bakes / "lut.ktx2", bakes / "lut.png", pv.PreviewOptions(width=512, height=256))
     ch = result.figures["channels"]
     assert ch["R"]["max"] == pytest.approx(float(table[..., 0].max())) and "A" in ch["R"]["meaning"]

@@ -195,8 +195,8 @@ def test_written_volume_reads_back(tmp_path, fmt):
     for key in ("triangles", "watertight", "winding_consistent", "degenerate_skipped"):
         assert key in side["mesh"]
     back = containers.read(out)
-    stored = back["levels"][0][..., 0]
-    assert back["type"] == "3d" and stored.shape == result.volume.shape[:3]
+    stored = back.levels[0][..., 0]
+    assert back.kind == "3d" and stored.shape == result.volume.shape[:3]
     h = side["voxel_size"]
     if fmt == "r32f":
         assert np.array_equal(stored, result.volume)
@@ -219,7 +219,7 @@ def test_raw_and_dds_containers(tmp_path):
     assert side["dims"] == [nx, ny, nz] and side["container"] == "raw"
     sdf.sdf(source, tmp_path / "v.dds", sdf.SdfOptions(resolution=20))
     back = containers.read(tmp_path / "v.dds")
-    assert back["type"] == "3d" and (back["width"], back["height"], back["depth"]) == (nx, ny, nz)
+    assert back.kind == "3d" and (back.width, back.height, back.depth) == (nx, ny, nz)
 
 
 def test_same_input_same_bytes(tmp_path):
@@ -401,7 +401,7 @@ def test_cli_extreme_meshes_write_finite_exact_files(tmp_path, case):
         assert "warning" not in proc.stderr.lower() and "nan" not in proc.stdout.lower(), proc.stderr
         side = json.loads(out.with_name(out.name + ".json").read_text())
         assert _all_finite(side), side
-        stored = containers.read(out)["levels"][0][..., 0]
+        stored = containers.read(out).levels[0][..., 0]
         assert np.isfinite(stored).all()
         enc = side["encoding"]
         decoded = stored.astype(np.float64) * enc["scale"] + enc["bias"]

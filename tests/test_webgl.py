@@ -137,7 +137,7 @@ def test_cubemap_through_the_gpu_sampler(tmp_path, sunset, fmt):
     require_browser()
     path = tmp_path / "sky.ktx2"
     cubemap.cubemap(sunset, path, CubemapOptions(face_size=256, format=fmt))
-    levels = containers.read(path)["levels"]
+    levels = containers.read(path).levels
     assert len(levels) == 9
     d = directions(4096)
     got = sample_cube(path, at_lods(d, range(len(levels))))
@@ -174,7 +174,7 @@ def coded_cube(tmp_path, flaw=None) -> tuple[Path, int]:
     cubemap.cubemap(src, path, CubemapOptions(face_size=n, format="rgba32f"))
     if flaw:
         tex = containers.read(path)
-        levels = [flaw(np.array(level)) for level in tex["levels"]]
+        levels = [flaw(np.array(level)) for level in tex.levels]
         path = tmp_path / "flawed.ktx2"
         ktx2.write(path, Texture("cube", levels, "rgba32f"))
     return path, n
@@ -231,7 +231,7 @@ def test_prefiltered_specular_through_the_gpu_sampler(tmp_path, sunset):
     require_browser()
     result = prefilter.prefilter(sunset, tmp_path / "ibl", PrefilterOptions(face_size=256, irradiance=False))
     path = result.paths["specular"]
-    levels = containers.read(path)["levels"]
+    levels = containers.read(path).levels
     assert len(levels) == 8 and levels[0].shape[1] == 256
     d = directions(4096, seed=2)
     got = sample_cube(path, at_lods(d, range(len(levels))))
@@ -264,7 +264,7 @@ def test_lut_read_at_nv_roughness(tmp_path, fmt):
     require_browser()
     n = 64
     path = lut.lut(tmp_path / "lut.ktx2", LutOptions(size=n, format=fmt)).path
-    table = np.asarray(containers.read(path)["levels"][0], np.float64)
+    table = np.asarray(containers.read(path).levels[0], np.float64)
     rng = np.random.default_rng(3)
     i, j = rng.integers(0, n, 1500), rng.integers(0, n, 1500)
     centres = np.column_stack([(i + 0.5) / n, (j + 0.5) / n])
