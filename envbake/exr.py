@@ -13,12 +13,12 @@ and OpenEXR's +X, -X, +Z, -Z faces show GL's -Z, +Z, +X, -X faces (+-Y stay). Op
 also corner-sampled: a face's first and last texel centres lie on the cube's edges. So the faces
 are not copied but resampled: every EXR texel is evaluated at OpenEXR's direction for it (turned
 into envbake's world) by seamless bilinear lookup of the GL cube level; the reader does the
-inverse. envbake's cube EXR of an equirect and `exrenvmap -li -c` of it agree to a median luminance
-error of 0.3-1.6 % at 64^2 faces (4 % on a leafy forest): the two filters differ, not the
-directions (the resampling is envbake.cube's exr_cube_image and gl_cube_from_exr). A cube with one level is a scanline file; with mips it is tiled and holds every
-ROUND_DOWN level of the N x 6N image: level k from the texture's level k (or its faces box-filtered
-from the finest level it has), and past face size 1 the image keeps halving (1x6, 1x3, 1x1), those
-levels box-filtered from the level above.
+inverse (both in envbake.cube: exr_cube_image, gl_cube_from_exr). envbake's cube EXR of an
+equirect and `exrenvmap -li -c` of it differ by their filters only, not in the directions
+(tests/test_exr.py compares them). A cube with one level is a scanline file; with mips it is tiled
+and holds every ROUND_DOWN level of the N x 6N image: level k from the texture's level k (or its
+faces box-filtered from the finest level it has), and past face size 1 the image keeps halving
+(1x6, 1x3, 1x1), those levels box-filtered from the level above.
 
 Pixel types: *16f -> HALF (clamped to +-65504), *32f -> FLOAT. Packed formats and r8 raise
 OptionError. Channels follow OpenEXR's naming: R, G, B, A (4 channels), R, G (2), and Y (1: the

@@ -306,8 +306,8 @@ def _address(view, skip: int) -> int:
 class StreamedFile:
     """An atomic write in pieces. put(offset, data) writes a piece of a temporary file beside
     `target`, and a thread syncs it to disk while the caller goes on; commit() syncs the rest and
-    renames the file onto `target`. So the sync overlaps the work that makes the pieces: on the
-    bench machine's disk a sync costs 1.2 ms per MB, 0.08 s of a cube-map bake's 67 MB. Leaving
+    renames the file onto `target`. So the sync overlaps the work that makes the pieces, instead of
+    waiting for the disk at the end. Leaving
     the `with` block without commit() (an error) removes the temporary file. A piece made in
     buffer(shape, dtype, offset) goes to the disk directly where the file system allows it.
 

@@ -168,7 +168,8 @@ class _Ktx1Reader:
                 _, channels, dtype = known
                 texel = 4 if dtype == "packed" else np.dtype(dtype).itemsize * channels
                 shape = level_shape(kind, h.width, h.height, h.depth, i, channels)
-                texels_per_image = math.prod(shape[1:-1] if h.faces == 6 else shape[:-1])  # exact: np.prod wraps at 2^63
+                # math.prod is exact where np.prod would wrap at 2^63
+                texels_per_image = math.prod(shape[1:-1] if h.faces == 6 else shape[:-1])
                 if texels_per_image * texel != image_size:
                     self.fail(f"level {i} imageSize {image_size}; {h.width}x{h.height} needs "
                               f"{texels_per_image * texel}{' per face' if h.faces == 6 else ''}")

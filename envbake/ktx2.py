@@ -24,7 +24,7 @@ import math
 import re
 import struct
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import __version__
@@ -287,7 +287,7 @@ class _Header:
     sgd_len: int
     kind: str = ""
     index_end: int = 0
-    index: list = None  # (byteOffset, byteLength, uncompressedByteLength) per level
+    index: list = field(default_factory=list)  # (byteOffset, byteLength, uncompressedByteLength) per level
 
 
 def _level_bytes(h: _Header, i: int, block_dims, block_bytes) -> int | None:
