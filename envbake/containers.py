@@ -2,9 +2,10 @@
 the container modules share (magic bytes, reading a file whole, KTX key/value entries).
 
 Containers, each written and read by its own module: ktx2 (envbake.ktx2), ktx1 (envbake.ktx1, the
-filament preset's cube maps), dds (envbake.dds), exr (envbake.exr). Every reader returns a
-envbake.texture.TextureFile. The sdf stage also writes raw volumes (no header: the sidecar
-describes them), which no reader here can recognise.
+filament preset's cube maps), dds (envbake.dds), exr (envbake.exr) and raw (envbake.raw, the sdf
+stage's headerless volumes). Every reader returns an envbake.texture.TextureFile. `read` tells the
+containers apart by their magic bytes, so it reads all but raw, whose size and format only its
+sidecar knows.
 """
 
 from __future__ import annotations

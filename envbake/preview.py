@@ -40,7 +40,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import __version__, containers, runtime
+from . import __version__, containers, raw, runtime
 from .errors import InputError, OptionError
 from .fileio import atomic_path, refuse_inputs, write_bytes, write_json
 from .imageio import png_bytes, write_png
@@ -588,16 +588,9 @@ def _read_sdf_volume(path: Path, record: dict) -> np.ndarray:
     nx, ny, nz = dims
     if record.get("container") == "raw":
         fmt = record.get("format")
-        dtype = {"r16f": "<f2", "r32f": "<f4", "r8": "u1"}.get(fmt) if isinstance(fmt, str) else None
-        if dtype is None:
+        if fmt not in raw.FORMATS:
             raise InputError(sidecar, f"unknown raw format {fmt!r}")
-        size, value_bytes = path.stat().st_size, np.dtype(dtype).itemsize
-        if size != nx * ny * nz * value_bytes:
-            raise InputError(path, f"holds {size} bytes, the sidecar says {nx} x {ny} x {nz} {fmt} values "
-                             f"({nx * ny * nz * value_bytes} bytes)")
-        volume = np.frombuffer(path.read_bytes(), dtype=dtype).reshape(nz, ny, nx).astype(np.float32)
-        if dtype == "u1":
-            volume /= 255.0
+        volume = raw.read(path, fmt, dims).levels[0][..., 0]
     else:
         level = _read_levels(path, "3d")[0]
         if level.shape[:3] != (nz, ny, nx):

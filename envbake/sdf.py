@@ -30,8 +30,7 @@ from . import __version__, memory, runtime
 from .bvh import Bvh, build_bvh  # noqa: F401  (Bvh: part of this module's API)
 from .containers import container_for, sidecar_path
 from .errors import InputError, OptionError
-from .fileio import refuse_inputs, write_bytes, write_json
-from .formats import encode
+from .fileio import refuse_inputs, write_json
 from .mesh import Mesh, load_mesh
 from .options import SDF_CONTAINERS, SDF_DEFAULTS, SdfOptions, check_sdf as check_options
 from .texture import Texture
@@ -126,8 +125,8 @@ def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progres
     }
     path = Path(output)
     if container == "raw":
-        data = encode(options.format, encoded[..., None])
-        write_bytes(path, data)
+        from . import raw
+        raw.write(path, Texture("3d", [encoded[..., None]], options.format))
         write_json(sidecar_path(path), {
             "envbake_version": __version__, **manifest, "file": path.name, "container": "raw",
             "layout": "little-endian, x fastest, then y, then z, no header"})

@@ -73,7 +73,7 @@ class TextureFile:
     """
 
     path: Path
-    container: str                  # ktx2, ktx1, dds, exr
+    container: str                  # ktx2, ktx1, dds, exr, raw
     kind: str                       # 2d, cube, 3d
     width: int
     height: int
