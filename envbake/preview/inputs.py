@@ -40,11 +40,11 @@ def identify(path: Path) -> tuple[str, dict]:
 def read_levels(path: Path, kind: str) -> list[np.ndarray]:
     """The texture's levels in envbake's layout (an EXR cube resampled from its N x 6N strip), all finite."""
     data = containers.read(path)
-    if data.get("type") != kind:
-        raise InputError(path, f"is a {data.get('type')} texture, the preview needs a {kind} texture")
-    if data["texture"] is None:
-        raise InputError(path, f"holds {data['format']} texels, which envbake does not decode")
-    levels = [np.asarray(level, np.float32) for level in data["texture"].levels]
+    if data.kind != kind:
+        raise InputError(path, f"is a {data.kind} texture, the preview needs a {kind} texture")
+    if data.texture is None:
+        raise InputError(path, f"holds {data.format} texels, which envbake does not decode")
+    levels = [np.asarray(level, np.float32) for level in data.texture.levels]
     bad = sum(int(np.count_nonzero(~np.isfinite(level))) for level in levels)
     if bad:
         raise InputError(path, f"holds {bad} NaN or infinite values")

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
 from ..fileio import atomic_path, write_bytes, write_json
+from ..imageio import png_bytes, write_png
 
 
 def tonemap(rgb: np.ndarray, exposure: float = 0.0) -> np.ndarray:
@@ -51,29 +51,6 @@ def write(output: Path, image: np.ndarray, figures: dict) -> None:
     with atomic_path(output) as tmp:
         write_png(tmp, image)
     write_json(output.with_suffix(".json"), figures)
-
-
-def png_bytes(image: np.ndarray) -> bytes:
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "image.png"
-        write_png(path, image)
-        return path.read_bytes()
-
-
-def write_png(path: Path, image: np.ndarray) -> None:
-    import OpenImageIO as oiio
-
-    h, w = image.shape[:2]
-    out = oiio.ImageOutput.create(str(path))
-    if out is None or not out.open(str(path), oiio.ImageSpec(w, h, 3, "uint8")):
-        raise InputError(path, f"cannot write PNG ({oiio.geterror().strip()})")
-    try:
-        if not out.write_image(np.ascontiguousarray(image)):
-            raise InputError(path, f"cannot write PNG ({out.geterror().strip()})")
-    finally:
-        out.close()
 
 
 def html_page(output: Path, image: np.ndarray, figures: dict) -> str:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import containers, runtime
+from .. import containers, raw, runtime
 from ..errors import InputError
 from .inputs import is_float32, read_levels
 from ..options import PreviewOptions
@@ -123,16 +123,9 @@ def read_volume(path: Path, record: dict) -> np.ndarray:
     nx, ny, nz = dims
     if record.get("container") == "raw":
         fmt = record.get("format")
-        dtype = {"r16f": "<f2", "r32f": "<f4", "r8": "u1"}.get(fmt) if isinstance(fmt, str) else None
-        if dtype is None:
+        if fmt not in raw.FORMATS:
             raise InputError(sidecar, f"unknown raw format {fmt!r}")
-        size, value_bytes = path.stat().st_size, np.dtype(dtype).itemsize
-        if size != nx * ny * nz * value_bytes:
-            raise InputError(path, f"holds {size} bytes, the sidecar says {nx} x {ny} x {nz} {fmt} values "
-                             f"({nx * ny * nz * value_bytes} bytes)")
-        volume = np.frombuffer(path.read_bytes(), dtype=dtype).reshape(nz, ny, nx).astype(np.float32)
-        if dtype == "u1":
-            volume /= 255.0
+        volume = raw.read(path, fmt, dims).levels[0][..., 0]
     else:
         level = read_levels(path, "3d")[0]
         if level.shape[:3] != (nz, ny, nx):
