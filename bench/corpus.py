@@ -103,20 +103,59 @@ def bake(corpus: Path) -> None:
     print(f"{len(digests)} files")
 
 
-def _texel_difference(a: Path, b: Path) -> str:
-    try:
-        import numpy as np
-        import OpenImageIO as oiio
-    except ImportError:
-        return ""
-    ia, ib = oiio.ImageInput.open(str(a)), oiio.ImageInput.open(str(b))
-    if ia is None or ib is None:
-        return "(not decodable by OpenImageIO)"
-    pa, pb = ia.read_image("float"), ib.read_image("float")
-    if pa.shape != pb.shape:
-        return f"shapes {pa.shape} vs {pb.shape}"
-    diff = np.abs(pa - pb)
-    return f"texels differing: {int((diff > 0).sum())} of {diff.size}, max {float(diff.max()):.3g}"
+def _decoded(path: Path) -> list:
+    """The file's texels as float arrays: textures through envbake.containers.read, a Babylon .env's
+    face PNGs and other images through OpenImageIO; None for files that hold no texels."""
+    import numpy as np
+
+    if path.suffix in (".ktx2", ".ktx", ".dds", ".exr"):
+        from envbake import containers
+
+        return [np.asarray(level, np.float64) for level in containers.read(path).levels]
+    if path.suffix == ".env":
+        data = path.read_bytes()
+        starts = [i for i in range(len(data)) if data.startswith(b"\x89PNG", i)]
+        return [_oiio_pixels(data[i:j]) for i, j in zip(starts, starts[1:] + [len(data)])]
+    if path.suffix in (".png", ".hdr"):
+        return [_oiio_pixels(path.read_bytes())]
+    return None
+
+
+def _oiio_pixels(data: bytes):
+    import tempfile
+
+    import OpenImageIO as oiio
+
+    with tempfile.NamedTemporaryFile(suffix=".png" if data.startswith(b"\x89PNG") else ".hdr") as f:
+        f.write(data)
+        f.flush()
+        return oiio.ImageBuf(f.name).get_pixels(oiio.FLOAT)
+
+
+def _difference(a: Path, b: Path) -> str:
+    """What differs between two files of the same name: texels, or the keys of a JSON document."""
+    import numpy as np
+
+    if a.suffix == ".json" or a.name == "_exit":
+        def load(path):  # an info record starts with the command's exit code on a line of its own
+            text = path.read_text()
+            return json.loads(text.split("\n", 1)[-1] if path.name.endswith(".info.json") else text)
+        try:
+            ja, jb = load(a), load(b)
+        except ValueError:
+            return "text differs"
+        keys = sorted(k for k in set(ja) | set(jb) if ja.get(k) != jb.get(k)) if isinstance(ja, dict) else []
+        return f"JSON keys differ: {', '.join(keys)}"
+    da, db = _decoded(a), _decoded(b)
+    if da is None:
+        return "bytes differ"
+    if len(da) != len(db) or any(x.shape != y.shape for x, y in zip(da, db)):
+        return "texel shapes differ"
+    differing = [int((x != y).sum()) for x, y in zip(da, db)]
+    worst = max(float(np.abs(x - y).max()) for x, y in zip(da, db))
+    if not any(differing):
+        return f"decoded texels identical ({len(da)} images/levels)"
+    return f"texels differing: {sum(differing)} of {sum(x.size for x in da)}, max {worst:.3g}"
 
 
 def compare(a: Path, b: Path) -> int:
@@ -125,7 +164,7 @@ def compare(a: Path, b: Path) -> int:
     for name in sorted(set(da) | set(db)):
         if da.get(name) != db.get(name):
             differing += 1
-            extra = _texel_difference(a / name, b / name) if name in da and name in db else "missing on one side"
+            extra = _difference(a / name, b / name) if name in da and name in db else "missing on one side"
             print(f"DIFFERS {name} {extra}")
     print(f"{len(da)} vs {len(db)} files, {differing} differ")
     return 1 if differing else 0
