@@ -6,8 +6,8 @@
 The build (kernels/bvh.cl does the per-triangle and per-node work, numpy the rest):
 
 1. Morton code of each triangle's centroid on a 2^21 lattice (bvh_morton), its index in the low
-   bits so that every key is distinct; one numpy argsort orders them (faster on PoCL than a radix
-   sort kernel would be: 0.1 s for a million keys).
+   bits so that every key is distinct; one numpy sort of the keys orders them (on a CPU device
+   the host's sort is quicker than a radix sort kernel), and their low bits give the order.
 2. The binary radix tree over the sorted keys (Karras 2012), every internal node built
    independently (bvh_radix_tree): each node covers a contiguous run of the sorted triangles.
 3. Collapse to the 8-wide tree the queries read: from the root down, each wide node opens the
@@ -23,6 +23,9 @@ The build (kernels/bvh.cl does the per-triangle and per-node work, numpy the res
    bits every run, whatever the device's scheduling.
 5. The leaf packets' triangle data in numpy float64 (a sliver's normal is as good as its corners).
 
+The records the kernels read (wide nodes, leaf packets, expansions) are laid out in envbake/layouts.py,
+whose table kernels/layouts.h repeats for OpenCL.
+
 The parity sign reads a complete binary tree over the same sorted triangles (triangles, bounds,
 leaf_start, leaf_base), made only when asked for.
 """
@@ -37,23 +40,22 @@ import numpy as np
 
 from . import runtime
 from .errors import EnvbakeError
+from .layouts import EXPANSION, LANES, PACKET, WIDE
 
 LEAF_SIZE = 4        # triangles per binary leaf of the parity tree, at most
-WIDTH = 8            # children per wide node and triangles per leaf packet: one float8 (kernels/sdf.cl)
+WIDTH = LANES        # children per wide node and triangles per leaf packet: one float8
 BOTTOM = WIDTH * WIDTH  # a child of at most this many triangles is not opened further
-NODE_FIELDS = 20     # float8 per wide node, must match kernels/sdf.cl and kernels/bvh.cl
-PACKET_FIELDS = 32   # float8 per leaf packet (30 used), must match kernels/sdf.cl
-EXPANSION_FIELDS = 16  # float8 per wide node of winding-number data, must match kernels/sdf.cl
 WIDE_LEVELS = 13     # levels of the 8-wide tree the kernels' stacks hold (STACK in kernels/sdf.cl)
 ORIENTED_TRIANGLES = 512  # wide children of at most this many triangles also get an oriented box
-PACKET_CHUNK = 1 << 10  # packets derived at a time: their float64 fields (2.5 MB) stay in the caches (16384: 1.3x slower)
+PACKET_CHUNK = 1 << 10  # packets derived at a time: their float64 rows (2.5 MB) stay in the caches
+DERIVED = PACKET.offset("real")  # a packet's rows derived in float64: all before `real`
 
 
 @dataclass
 class Bvh:
-    wide: np.ndarray        # float32 (wide nodes * NODE_FIELDS * WIDTH,): 8-wide nodes, see kernels/sdf.cl
-    packets: np.ndarray     # float32 (packets * PACKET_FIELDS * WIDTH,): up to 8 triangles each, SoA
-    expansion: np.ndarray | None  # float32 (wide nodes * 16 * WIDTH,): winding-number data, see kernels/sdf.cl
+    wide: np.ndarray        # float32 (wide nodes * WIDE.size * WIDTH,): 8-wide nodes (layouts.WIDE)
+    packets: np.ndarray     # float32 (packets * PACKET.size * WIDTH,): up to 8 triangles each (layouts.PACKET)
+    expansion: np.ndarray | None  # float32 (wide nodes * EXPANSION.size * WIDTH,): winding-number data
     order: np.ndarray       # int64 (F,): the input face of each sorted triangle
     points: np.ndarray      # float32 (V, 4): the vertices as the device read them
     sorted_faces: np.ndarray  # int32 (F, 3): the faces in sorted order
@@ -111,7 +113,6 @@ def build_bvh(vertices, faces, winding: bool = True, rt=None) -> Bvh:
     rt = rt or runtime.get()
     vertices = np.asarray(vertices, np.float64)
     faces = np.ascontiguousarray(faces, np.int32).reshape(-1, 3)
-    f = len(faces)
     points = np.zeros((len(vertices), 4), np.float32)
     points[:, :3] = vertices
     device_points = rt.to_device(points)
@@ -126,9 +127,10 @@ def build_bvh(vertices, faces, winding: bool = True, rt=None) -> Bvh:
                            f"the distance kernels walk: its triangles are spread too unevenly")
 
     n_wide = wide_lanes["nodes"]
-    wide = np.zeros((n_wide, NODE_FIELDS, WIDTH), np.float32)
-    wide[:, 0:3], wide[:, 3:6], wide[:, 12] = np.inf, -np.inf, -1.0  # empty lanes: never entered
-    expansion = np.zeros((n_wide, EXPANSION_FIELDS, WIDTH), np.float32)
+    wide = np.zeros((n_wide, WIDE.size, WIDTH), np.float32)
+    wide[:, WIDE.rows("lo")], wide[:, WIDE.rows("hi")] = np.inf, -np.inf  # empty lanes: never entered
+    wide[:, WIDE.row("reach_n")] = -1.0  # and no oriented box
+    expansion = np.zeros((n_wide, EXPANSION.size, WIDTH), np.float32)
     device_wide, device_expansion = rt.to_device(wide, writable=True), rt.to_device(expansion, writable=True)
     lanes = len(wide_lanes["first"])
     slack = 1e-6 * float(np.abs(points).max() + 1.0)  # float32 rounding: keep oriented boxes conservative
@@ -158,7 +160,7 @@ def _morton_order(rt, device_points, faces, points):
     rt.run("bvh_morton", (f,), device_points, rt.to_device(faces), np.int32(f), origin, scale,
            np.int32(index_bits), keys)
     host_keys = rt.to_host(keys, (f,), np.uint64)
-    host_keys.sort()  # distinct keys: every sort gives this order (a plain sort: 5x numpy's argsort)
+    host_keys.sort()  # distinct keys: every sort gives this order, and the keys carry their triangles
     order = (host_keys & np.uint64((1 << index_bits) - 1)).astype(np.int64)  # the low bits: the triangle
     return order, host_keys
 
@@ -187,6 +189,40 @@ def _collapse(first, count, left, right):
     Lanes are in ascending triangle count, so lane 0 has an oriented box if any lane does (kernels/sdf.cl).
     """
     f = int(count[0])  # the root's
+    inner, lanes, levels = _inner_nodes(count, left, right)
+    n_inner = len(inner)
+    wide_of = np.zeros(len(count), np.int64)
+    wide_of[inner] = np.arange(n_inner)
+
+    node_row, lane = np.nonzero(lanes >= 0)
+    child = lanes[node_row, lane]
+    size = count[child]
+    bottom = child[(size > WIDTH) & (size <= BOTTOM)] if n_inner else np.zeros(1, np.int64)  # else the root
+    wide_of[bottom] = n_inner + np.arange(len(bottom))
+    direct = child[size <= WIDTH]  # children that are one packet
+    packet_start, packet_of, owner, rank = _split_into_packets(first, count, bottom, direct)
+    packet_count = np.diff(np.append(packet_start, f))
+
+    inner_ref = wide_of[child]
+    inner_ref[size <= WIDTH] = ~packet_of[len(owner):]
+    bottom_packets = packet_of[:len(owner)]
+    lanes_out = {
+        "first": np.concatenate([first[child], packet_start[bottom_packets]]),
+        "count": np.concatenate([size, packet_count[bottom_packets]]),
+        "slot": np.concatenate([node_row * WIDTH + lane, (n_inner + owner) * WIDTH + rank]),
+        "ref": np.concatenate([inner_ref, ~bottom_packets]),
+    }
+    out = {k: np.ascontiguousarray(v, np.int32) for k, v in lanes_out.items()}
+    out["nodes"] = n_inner + len(bottom)
+    out["levels"] = levels + 1  # at most: bottom nodes hang below any inner level
+    return out, packet_start
+
+
+def _inner_nodes(count, left, right):
+    """(the inner wide nodes' binary nodes, their lanes' binary nodes (-1: empty), levels): from the
+    root down, each wide node opens the child with the most triangles until it holds WIDTH,
+    vectorised over the nodes of a level; lanes in ascending triangle count, empty ones last."""
+    f = int(count[0])
     inner, inner_lanes = [], []
     frontier = np.zeros(1 if f > BOTTOM else 0, np.int64)
     while len(frontier):
@@ -206,20 +242,15 @@ def _collapse(first, count, left, right):
         inner_lanes.append(lanes)
         children = lanes[lanes >= 0]
         frontier = children[count[children] > BOTTOM]
-    inner = np.concatenate(inner) if inner else np.zeros(0, np.int64)
-    lanes = np.concatenate(inner_lanes) if inner_lanes else np.zeros((0, WIDTH), np.int64)
-    n_inner = len(inner)
-    wide_of = np.zeros(len(count), np.int64)
-    wide_of[inner] = np.arange(n_inner)
+    if not inner:
+        return np.zeros(0, np.int64), np.zeros((0, WIDTH), np.int64), 0
+    return np.concatenate(inner), np.concatenate(inner_lanes), len(inner_lanes)
 
-    node_row, lane = np.nonzero(lanes >= 0)
-    child = lanes[node_row, lane]
-    size = count[child]
-    bottom = child[(size > WIDTH) & (size <= BOTTOM)] if n_inner else np.zeros(1, np.int64)  # else the root
-    wide_of[bottom] = n_inner + np.arange(len(bottom))
-    direct = child[size <= WIDTH]  # children that are one packet
 
-    # Packets: every bottom node's run in ceil(n / 8) nearly equal pieces, and the direct ones.
+def _split_into_packets(first, count, bottom, direct):
+    """The packets: every bottom node's run in ceil(n / 8) nearly equal pieces, then the `direct`
+    children (one packet each). Returns their sorted first triangles, each piece's packet (bottom
+    nodes' pieces first), and per bottom piece its bottom node and rank within it."""
     per = -(-count[bottom] // WIDTH)
     owner = np.repeat(np.arange(len(bottom)), per)
     rank = np.arange(len(owner)) - np.repeat(np.cumsum(per) - per, per)
@@ -227,36 +258,21 @@ def _collapse(first, count, left, right):
     starts = np.concatenate([bottom_starts, first[direct]])
     packet_of = np.empty(len(starts), np.int64)
     packet_of[np.argsort(starts, kind="stable")] = np.arange(len(starts))
-    packet_start = np.sort(starts)
-    packet_count = np.diff(np.append(packet_start, f))
-
-    inner_ref = wide_of[child]
-    inner_ref[size <= WIDTH] = ~packet_of[len(bottom_starts):]
-    bottom_packets = packet_of[:len(bottom_starts)]
-    lanes_out = {
-        "first": np.concatenate([first[child], packet_start[bottom_packets]]),
-        "count": np.concatenate([size, packet_count[bottom_packets]]),
-        "slot": np.concatenate([node_row * WIDTH + lane, (n_inner + owner) * WIDTH + rank]),
-        "ref": np.concatenate([inner_ref, ~bottom_packets]),
-    }
-    out = {k: np.ascontiguousarray(v, np.int32) for k, v in lanes_out.items()}
-    out["nodes"] = n_inner + len(bottom)
-    out["levels"] = len(inner_lanes) + 1  # at most: bottom nodes hang below any inner level
-    return out, packet_start
+    return np.sort(starts), packet_of, owner, rank
 
 
 def _packets(vertices, sorted_faces, packet_start):
-    """Each packet's triangles as PACKET_FIELDS float8 (lane k = triangle k; short packets repeat
-    their first triangle): a, ab, ac, bc, 1/|ab|^2, 1/|ac|^2, 1/|bc|^2, unit normal n, the in-plane
-    edge normals n x ab, n x bc, n x ca, the offsets ab.(n x bc), ac.(n x ca) of the inside test,
-    and 1 for a real triangle, 0 for a repeat. Derived in float64, so a sliver's normal is as good
-    as its corners; PACKET_CHUNK packets at a time, into one reused float64 block of the fields."""
+    """Each packet's triangles as a layouts.PACKET record (lane k = triangle k; short packets repeat
+    their last triangle): corner a, the edges, their inverse squared lengths, the unit normal, the
+    in-plane edge normals and the inside test's offsets, then `real`: 1 for a triangle, 0 for a
+    repeat. Derived in float64, so a sliver's normal is as good as its corners; PACKET_CHUNK packets
+    at a time, into one reused float64 block of the DERIVED rows."""
     f = len(sorted_faces)
     axes = np.ascontiguousarray(np.asarray(vertices, np.float64).T)  # (3, V): np.take of a corner gives (3, lanes)
     count = np.diff(np.append(packet_start, f))
-    out = _aligned_zeros((len(packet_start), PACKET_FIELDS, WIDTH))
+    out = _aligned_zeros((len(packet_start), PACKET.size, WIDTH))
     chunk = min(PACKET_CHUNK, len(packet_start)) * WIDTH
-    buffer = np.empty((PACKET_FIELDS - 3, chunk))  # the 29 float64 fields, in the order above (ufuncs write in place)
+    buffer = np.empty((DERIVED, chunk))  # the float64 rows, in the record's order (ufuncs write in place)
     corner_b, corner_c, scratch = np.empty((3, chunk)), np.empty((3, chunk)), np.empty((2, chunk))
     for p0 in range(0, len(packet_start), PACKET_CHUNK):
         p1 = min(p0 + PACKET_CHUNK, len(packet_start))
@@ -264,7 +280,9 @@ def _packets(vertices, sorted_faces, packet_start):
         lane = (packet_start[p0:p1, None] + np.minimum(np.arange(WIDTH)[None, :], k - 1)).reshape(-1)
         m = len(lane)
         fields = buffer[:, :m]
-        a, ab, ac, bc, inverse, n, m_ab, m_bc, m_ca = np.split(fields[:27], 9)  # views: (3, m) each
+        a, ab, ac, bc, n, m_ab, m_bc, m_ca = (fields[PACKET.rows(name)]  # views: (3, m) each
+                                              for name in ("a", "ab", "ac", "bc", "n", "m_ab", "m_bc", "m_ca"))
+        inverse = [fields[PACKET.row(name)] for name in ("inv_ab2", "inv_ac2", "inv_bc2")]
         b, c, t, u = corner_b[:, :m], corner_c[:, :m], *scratch[:, :m]
         corners = sorted_faces[lane]
         np.take(axes, corners[:, 0], axis=1, out=a)
@@ -285,11 +303,11 @@ def _packets(vertices, sorted_faces, packet_start):
         _cross(n, ab, m_ab, t)
         _cross(n, bc, m_bc, t)
         _cross(ac, n, m_ca, t)
-        _dot(ab, m_bc, fields[27], t)
-        _dot(ac, m_ca, fields[28], t)
+        _dot(ab, m_bc, fields[PACKET.row("offset_bc")], t)
+        _dot(ac, m_ca, fields[PACKET.row("offset_ca")], t)
         block = out[p0:p1]
-        block[:, :len(fields)] = fields.reshape(len(fields), -1, WIDTH).transpose(1, 0, 2)  # one cast and copy
-        block[:, len(fields)] = np.arange(WIDTH)[None, :] < k  # 1: a real triangle (winding sum)
+        block[:, :DERIVED] = fields.reshape(DERIVED, -1, WIDTH).transpose(1, 0, 2)  # one cast and copy
+        block[:, PACKET.row("real")] = np.arange(WIDTH)[None, :] < k  # 1: a real triangle (winding sum)
     return out.reshape(-1)
 
 

@@ -1,9 +1,11 @@
 /* bvh.cl — the linear BVH of envbake/bvh.py: Morton codes of the triangles, the binary radix tree
  * over them (Karras 2012), and the bounds and winding-number data of the 8-wide tree's lanes.
- * The host sorts the codes (one numpy argsort) and collapses the binary tree to 8 wide.
+ * The host sorts the codes (numpy) and collapses the binary tree to 8 wide.
  *
  * Triangles are read through their corner indices: vertices are float4 (xyz used), faces three ints.
  */
+
+#include "layouts.h"
 
 /* 21 bits of v spread to every third bit of a 64-bit word. */
 inline ulong spread3(ulong v)
@@ -71,13 +73,11 @@ __kernel void bvh_radix_tree(__global const ulong *keys, int count, __global int
     right[i] = hi == gamma + 1 ? count - 1 + gamma + 1 : gamma + 1;
 }
 
-#define NODE_RECORD 20  /* float8 per wide node: NODE_FIELDS in kernels/sdf.cl and envbake/bvh.py */
-
 inline float3 min3v(float3 a, float3 b) { return a < b ? a : b; }
 inline float3 max3v(float3 a, float3 b) { return a > b ? a : b; }
 
 /* The record of one lane of the 8-wide tree, the sorted triangles first[l] .. first[l] + count[l] - 1,
- * written to lane slot[l] % 8 of wide node slot[l] / 8 (layouts: kernels/sdf.cl): box min and max,
+ * written to lane slot[l] % LANES of wide node slot[l] / LANES (rows: kernels/layouts.h): box min and max,
  * and where the lane holds at most `oriented_max` triangles, a flat box oriented to their mean plane:
  * axis n = the unit area vector, u = the in-plane direction to the corner farthest from the
  * area-weighted centroid, v = n x u; its centre and half extents along n, u, v (half extent along n
@@ -146,23 +146,32 @@ __kernel void bvh_lanes(__global const float4 *vertices, __global const int *fac
     }
     float radius = sqrt(radius2);
     float extra = slack + 1e-6f * radius;  /* rounding of the offsets and the axes */
-    int node = slot[l] / 8, lane = slot[l] % 8;
-    __global float *w = wide + node * NODE_RECORD * 8 + lane;
-    float record[NODE_RECORD] = {lo.x, lo.y, lo.z, hi.x, hi.y, hi.z, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f,
-                                 -1.0f, 0.0f, as_float(ref[l]), 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+    int node = slot[l] / LANES, lane = slot[l] % LANES;
+    __global float *w = wide + (node * WIDE_RECORD) * LANES + lane;  /* row r of the lane: w[LANES * r] */
+    float record[WIDE_RECORD] = {0.0f};
+    record[WIDE_LO_X] = lo.x; record[WIDE_LO_Y] = lo.y; record[WIDE_LO_Z] = lo.z;
+    record[WIDE_HI_X] = hi.x; record[WIDE_HI_Y] = hi.y; record[WIDE_HI_Z] = hi.z;
+    record[WIDE_REACH_N] = -1.0f;  /* no oriented box */
+    record[WIDE_REF] = as_float(ref[l]);
     if (oriented) {
         float3 mid = 0.5f * (e_lo + e_hi), reach = 0.5f * (e_hi - e_lo) + extra;
         float3 c = centre + mid.x * axis + mid.y * u + mid.z * cross(axis, u);
-        record[6] = c.x; record[7] = c.y; record[8] = c.z;
-        record[9] = axis.x; record[10] = axis.y; record[11] = axis.z;
-        record[12] = reach.x; record[13] = reach.y; record[15] = reach.z;
-        record[16] = u.x; record[17] = u.y; record[18] = u.z;
+        record[WIDE_CENTRE_X] = c.x; record[WIDE_CENTRE_Y] = c.y; record[WIDE_CENTRE_Z] = c.z;
+        record[WIDE_N_X] = axis.x; record[WIDE_N_Y] = axis.y; record[WIDE_N_Z] = axis.z;
+        record[WIDE_REACH_N] = reach.x; record[WIDE_REACH_U] = reach.y; record[WIDE_REACH_V] = reach.z;
+        record[WIDE_U_X] = u.x; record[WIDE_U_Y] = u.y; record[WIDE_U_Z] = u.z;
     }
-    for (int k = 0; k < NODE_RECORD; ++k) w[8 * k] = record[k];
+    for (int k = 0; k < WIDE_RECORD; ++k) w[LANES * k] = record[k];
     if (!winding) return;
     float3 mx = sx - area_vec.x * centre, my = sy - area_vec.y * centre, mz = sz - area_vec.z * centre;
-    __global float *e = expand + node * 16 * 8 + lane;
-    float data[16] = {centre.x, centre.y, centre.z, radius + extra, area_vec.x, area_vec.y, area_vec.z,
-                      mx.x + my.y + mz.z, mx.x, mx.y, mx.z, my.x, my.y, my.z, mz.x, mz.y};
-    for (int k = 0; k < 16; ++k) e[8 * k] = data[k];
+    __global float *e = expand + (node * EXPANSION_RECORD) * LANES + lane;
+    float data[EXPANSION_RECORD] = {0.0f};
+    data[EXPANSION_CENTRE_X] = centre.x; data[EXPANSION_CENTRE_Y] = centre.y; data[EXPANSION_CENTRE_Z] = centre.z;
+    data[EXPANSION_RADIUS] = radius + extra;
+    data[EXPANSION_AREA_X] = area_vec.x; data[EXPANSION_AREA_Y] = area_vec.y; data[EXPANSION_AREA_Z] = area_vec.z;
+    data[EXPANSION_TRACE] = mx.x + my.y + mz.z;
+    data[EXPANSION_M_XX] = mx.x; data[EXPANSION_M_XY] = mx.y; data[EXPANSION_M_XZ] = mx.z;
+    data[EXPANSION_M_YX] = my.x; data[EXPANSION_M_YY] = my.y; data[EXPANSION_M_YZ] = my.z;
+    data[EXPANSION_M_ZX] = mz.x; data[EXPANSION_M_ZY] = mz.y;
+    for (int k = 0; k < EXPANSION_RECORD; ++k) e[LANES * k] = data[k];
 }

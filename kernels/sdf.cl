@@ -1,18 +1,16 @@
 /* sdf.cl — mesh signed distance volume: exact closest-triangle distance, fast winding number sign,
- * ray-parity sign. Host side: envbake/sdf.py.
+ * ray-parity sign. Host side: envbake/sdf.py; the BVH it reads: envbake/bvh.py.
  *
- * The BVH is a complete binary tree in heap order (node n has children 2n+1, 2n+2); all leaves sit at
- * depth `depth`, leaf L = node (leaf_base + L) holds triangles leaf_start[L] .. leaf_start[L+1]-1.
- * Triangles are three float4 corners each (xyz used), sorted into leaf order; box[2n], box[2n+1] are
- * node n's box (parity only).
- * Distance and winding number read it as an 8-wide tree (every third level; envbake/sdf.py
- * _wide_nodes): NODE_FIELDS float8 per wide node, lane k describing child k, so one float8 operation
- * tests all eight children; a leaf's (at most 8) triangles are one packet of PACKET_FIELDS float8
- * (_packets). Child references: a wide node index, ~leaf, or 0 for an empty lane. On a CPU the
- * float8 arithmetic is SIMD; the traversal around it is scalar per work-item.
- * expand[16n + k] holds, lane by lane, the winding-number data of wide node n's children: centre,
- * radius, area vector, trace of M and M's first 8 entries row-major (first-order moment
- * M_ij = sum_t a_t,i (c_t - centre)_j, Barill et al. 2018).
+ * Distance and winding number read the 8-wide tree: WIDE_RECORD float8 rows per wide node, lane k
+ * describing child k, so one float8 operation tests all eight children; a leaf's (at most 8)
+ * triangles are one packet of PACKET_RECORD rows, and expand holds EXPANSION_RECORD rows of
+ * winding-number data per wide node (rows named in kernels/layouts.h, generated from
+ * envbake/layouts.py). Child references (row WIDE_REF): a wide node index, ~packet, or 0 for an
+ * empty lane. On a CPU the float8 arithmetic is SIMD; the traversal around it is scalar per work-item.
+ * The parity sign reads a complete binary tree in heap order (node n has children 2n+1, 2n+2); all
+ * leaves sit at one depth, leaf L = node (leaf_base + L) holds triangles leaf_start[L] ..
+ * leaf_start[L+1]-1. Triangles are three float4 corners each (xyz used), sorted into leaf order;
+ * box[2n], box[2n+1] are node n's box.
  *
  * Voxels are visited brick by brick, a work-item per 2^3 sub-brick whose eight voxels walk the tree
  * together (nearest_dist2_points); bricks likewise in groups of 2^3, and the winding numbers' lattice
@@ -20,13 +18,12 @@
  */
 
 #include "common.h"
+#include "layouts.h"
 
 #define BRICK 4
 #define BRICK_VOXELS (BRICK * BRICK * BRICK)
 #define STACK 96  /* tree walks' stacks: 1 + 7 per wide level, so 13 levels (envbake/bvh.py WIDE_LEVELS) */
-#define WIDTH 8
-#define NODE_FIELDS 20
-#define PACKET_FIELDS 32
+#define WIDTH LANES  /* children per wide node, triangles per packet */
 #define CANDIDATES 16  /* leaves listed per brick, at most: envbake/sdf.py */
 #define LIST_LEAF_VOXELS 5.0f  /* bricks list candidates only where the nearest leaf is this many voxels across */
 #define SUB 2          /* a voxel work-item: a SUB^3 sub-brick of a brick */
@@ -52,28 +49,50 @@ inline void store8i(int8 v, int *out)
     out[4] = v.s4; out[5] = v.s5; out[6] = v.s6; out[7] = v.s7;
 }
 
-/* Squared distances from p to the 8 triangles of a leaf packet (layout: envbake/sdf.py _packets),
- * without branches so the float8 operations run as SIMD on a CPU: the plane distance where p's
- * foot lies inside the triangle, else the nearest of the three edge segments. */
+/* Fold the edge point e (p's offset from it) into the nearest so far: its squared distance and
+ * offset c. The distance takes the lane-wise minimum, the offset changes only where e is strictly
+ * nearer (a tie keeps the earlier edge's). */
+inline void nearer_edge(float8 ex, float8 ey, float8 ez, float8 *edge, float8 *cx, float8 *cy, float8 *cz)
+{
+    float8 e2 = ex * ex + ey * ey + ez * ez;
+    int8 nearer = e2 < *edge;
+    *edge = min8v(*edge, e2);
+    *cx = nearer ? ex : *cx;
+    *cy = nearer ? ey : *cy;
+    *cz = nearer ? ez : *cz;
+}
+
+/* Squared distances from p to the 8 triangles of a leaf packet k, and the offsets p - q to each
+ * lane's closest point q, without branches so the float8 operations run as SIMD on a CPU: the plane
+ * distance where p's foot lies inside the triangle, else the nearest of the three edge segments. */
+inline float8 packet_offset(float3 p, __global const float8 *k, float8 *ox, float8 *oy, float8 *oz)
+{
+    float8 px = (float8)(p.x) - k[PACKET_A_X], py = (float8)(p.y) - k[PACKET_A_Y];
+    float8 pz = (float8)(p.z) - k[PACKET_A_Z];
+    float8 h = px * k[PACKET_N_X] + py * k[PACKET_N_Y] + pz * k[PACKET_N_Z];
+    float8 s_ab = px * k[PACKET_M_AB_X] + py * k[PACKET_M_AB_Y] + pz * k[PACKET_M_AB_Z];
+    float8 s_bc = px * k[PACKET_M_BC_X] + py * k[PACKET_M_BC_Y] + pz * k[PACKET_M_BC_Z];
+    float8 s_ca = px * k[PACKET_M_CA_X] + py * k[PACKET_M_CA_Y] + pz * k[PACKET_M_CA_Z];
+    int8 inside = (s_ab >= 0.0f) & (s_bc >= k[PACKET_OFFSET_BC]) & (s_ca >= k[PACKET_OFFSET_CA]);
+    float8 t = clamp01_8((px * k[PACKET_AB_X] + py * k[PACKET_AB_Y] + pz * k[PACKET_AB_Z]) * k[PACKET_INV_AB2]);
+    float8 cx = px - t * k[PACKET_AB_X], cy = py - t * k[PACKET_AB_Y], cz = pz - t * k[PACKET_AB_Z];
+    float8 edge = cx * cx + cy * cy + cz * cz;
+    t = clamp01_8((px * k[PACKET_AC_X] + py * k[PACKET_AC_Y] + pz * k[PACKET_AC_Z]) * k[PACKET_INV_AC2]);
+    nearer_edge(px - t * k[PACKET_AC_X], py - t * k[PACKET_AC_Y], pz - t * k[PACKET_AC_Z], &edge, &cx, &cy, &cz);
+    float8 bx = px - k[PACKET_AB_X], by = py - k[PACKET_AB_Y], bz = pz - k[PACKET_AB_Z];  /* from b */
+    t = clamp01_8((bx * k[PACKET_BC_X] + by * k[PACKET_BC_Y] + bz * k[PACKET_BC_Z]) * k[PACKET_INV_BC2]);
+    nearer_edge(bx - t * k[PACKET_BC_X], by - t * k[PACKET_BC_Y], bz - t * k[PACKET_BC_Z], &edge, &cx, &cy, &cz);
+    *ox = inside ? h * k[PACKET_N_X] : cx;
+    *oy = inside ? h * k[PACKET_N_Y] : cy;
+    *oz = inside ? h * k[PACKET_N_Z] : cz;
+    return inside ? h * h : edge;
+}
+
+/* packet_offset's distances alone (inlined, the offsets' selects drop out). */
 inline float8 packet_dist2(float3 p, __global const float8 *k)
 {
-    float8 px = (float8)(p.x) - k[0], py = (float8)(p.y) - k[1], pz = (float8)(p.z) - k[2];
-    float8 h = px * k[15] + py * k[16] + pz * k[17];
-    float8 s_ab = px * k[18] + py * k[19] + pz * k[20];
-    float8 s_bc = px * k[21] + py * k[22] + pz * k[23];
-    float8 s_ca = px * k[24] + py * k[25] + pz * k[26];
-    int8 inside = (s_ab >= 0.0f) & (s_bc >= k[27]) & (s_ca >= k[28]);
-    float8 t = clamp01_8((px * k[3] + py * k[4] + pz * k[5]) * k[12]);
-    float8 ex = px - t * k[3], ey = py - t * k[4], ez = pz - t * k[5];
-    float8 edge = ex * ex + ey * ey + ez * ez;
-    t = clamp01_8((px * k[6] + py * k[7] + pz * k[8]) * k[13]);
-    ex = px - t * k[6]; ey = py - t * k[7]; ez = pz - t * k[8];
-    edge = min8v(edge, ex * ex + ey * ey + ez * ez);
-    float8 bx = px - k[3], by = py - k[4], bz = pz - k[5];
-    t = clamp01_8((bx * k[9] + by * k[10] + bz * k[11]) * k[14]);
-    ex = bx - t * k[9]; ey = by - t * k[10]; ez = bz - t * k[11];
-    edge = min8v(edge, ex * ex + ey * ey + ez * ez);
-    return inside ? h * h : edge;
+    float8 ox, oy, oz;
+    return packet_offset(p, k, &ox, &oy, &oz);
 }
 
 inline float min8(float8 v)
@@ -84,24 +103,26 @@ inline float min8(float8 v)
 }
 
 /* Squared lower bounds on the distance from p to anything inside each child of wide node w: the
- * larger of the distances to its box and to its box oriented to the mean plane (n, u and v = n x u,
- * half extents w[12], w[13], w[15]: tight across a nearly planar patch, and along it). Empty lanes
- * have an inverted box: +inf. */
+ * larger of the distances to its box and to its box oriented to the mean plane (axes n, u and
+ * v = n x u: tight across a nearly planar patch, and along it). Empty lanes have an inverted box:
+ * +inf. Lanes come in ascending size, so where lane 0 has no oriented box no lane has one. */
 inline float8 child_dist2(float3 p, __global const float8 *w)
 {
     float8 px = (float8)(p.x), py = (float8)(p.y), pz = (float8)(p.z);
-    float8 dx = max8v(max8v(w[0] - px, px - w[3]), (float8)(0.0f));
-    float8 dy = max8v(max8v(w[1] - py, py - w[4]), (float8)(0.0f));
-    float8 dz = max8v(max8v(w[2] - pz, pz - w[5]), (float8)(0.0f));
+    float8 dx = max8v(max8v(w[WIDE_LO_X] - px, px - w[WIDE_HI_X]), (float8)(0.0f));
+    float8 dy = max8v(max8v(w[WIDE_LO_Y] - py, py - w[WIDE_HI_Y]), (float8)(0.0f));
+    float8 dz = max8v(max8v(w[WIDE_LO_Z] - pz, pz - w[WIDE_HI_Z]), (float8)(0.0f));
     float8 to_box = dx * dx + dy * dy + dz * dz;
-    if (w[12].s0 < 0.0f)  /* children too large for an oriented box (they share a level; lane 0 is never empty) */
+    if (w[WIDE_REACH_N].s0 < 0.0f)  /* children too large for an oriented box (lane 0 is never empty) */
         return to_box;
-    float8 qx = px - w[6], qy = py - w[7], qz = pz - w[8];
-    float8 vx = w[10] * w[18] - w[11] * w[17], vy = w[11] * w[16] - w[9] * w[18], vz = w[9] * w[17] - w[10] * w[16];
-    float8 hn = max8v(abs8(qx * w[9] + qy * w[10] + qz * w[11]) - w[12], (float8)(0.0f));
-    float8 hu = max8v(abs8(qx * w[16] + qy * w[17] + qz * w[18]) - w[13], (float8)(0.0f));
-    float8 hv = max8v(abs8(qx * vx + qy * vy + qz * vz) - w[15], (float8)(0.0f));
-    return w[12] >= 0.0f ? max8v(to_box, hn * hn + hu * hu + hv * hv) : to_box;
+    float8 qx = px - w[WIDE_CENTRE_X], qy = py - w[WIDE_CENTRE_Y], qz = pz - w[WIDE_CENTRE_Z];
+    float8 vx = w[WIDE_N_Y] * w[WIDE_U_Z] - w[WIDE_N_Z] * w[WIDE_U_Y];
+    float8 vy = w[WIDE_N_Z] * w[WIDE_U_X] - w[WIDE_N_X] * w[WIDE_U_Z];
+    float8 vz = w[WIDE_N_X] * w[WIDE_U_Y] - w[WIDE_N_Y] * w[WIDE_U_X];
+    float8 hn = max8v(abs8(qx * w[WIDE_N_X] + qy * w[WIDE_N_Y] + qz * w[WIDE_N_Z]) - w[WIDE_REACH_N], (float8)(0.0f));
+    float8 hu = max8v(abs8(qx * w[WIDE_U_X] + qy * w[WIDE_U_Y] + qz * w[WIDE_U_Z]) - w[WIDE_REACH_U], (float8)(0.0f));
+    float8 hv = max8v(abs8(qx * vx + qy * vy + qz * vz) - w[WIDE_REACH_V], (float8)(0.0f));
+    return w[WIDE_REACH_N] >= 0.0f ? max8v(to_box, hn * hn + hu * hu + hv * hv) : to_box;
 }
 
 /* The index of the lowest set bit of mask (> 0): the next point of a mask (OpenCL 1.2 has no ctz). */
@@ -131,8 +152,7 @@ inline void push_sorted(int *stack, int *stack_m, float *stack_d, int base, int 
  * own search would, so it finds the same nearest triangle, while the stack, the node loads and the
  * branches are shared. `ordered` (searches from INFINITY): children are pushed nearest on top
  * (their least bound over the points), so the bounds tighten early. Else (near-exact bounds, which
- * visit nearly the same nodes in any order) they are pushed as they come, without branches: 20 %
- * faster there. */
+ * visit nearly the same nodes in any order) they are pushed as they come, without branches. */
 inline void nearest_dist2_points(const float3 *p, int points, float *best, int *nearest, bool ordered,
                                  __global const float8 *wide, __global const float8 *packets)
 {
@@ -151,7 +171,7 @@ inline void nearest_dist2_points(const float3 *p, int points, float *best, int *
             if (stack_d[sp] >= worst) continue;  /* no point of the entry can find anything nearer there */
         }
         if (node < 0) {
-            __global const float8 *k = packets + PACKET_FIELDS * ~node;
+            __global const float8 *k = packets + PACKET_RECORD * ~node;
             for (; mask; mask &= mask - 1) {
                 int i = lowest_bit(mask);
                 float d2 = min8(packet_dist2(p[i], k));
@@ -161,7 +181,7 @@ inline void nearest_dist2_points(const float3 *p, int points, float *best, int *
             }
             continue;
         }
-        __global const float8 *w = wide + NODE_FIELDS * node;
+        __global const float8 *w = wide + WIDE_RECORD * node;
         int8 open = (int8)(0);
         float8 lower = (float8)(INFINITY);
         for (; mask; mask &= mask - 1) {
@@ -173,7 +193,7 @@ inline void nearest_dist2_points(const float3 *p, int points, float *best, int *
         float lb[WIDTH];
         int child[WIDTH], entered[WIDTH];
         store8f(lower, lb);
-        store8i(as_int8(w[14]), child);
+        store8i(as_int8(w[WIDE_REF]), child);
         store8i(open, entered);
         int base = sp;
         for (int c = 0; c < WIDTH; ++c) {
@@ -191,36 +211,6 @@ inline void nearest_dist2_points(const float3 *p, int points, float *best, int *
 inline float3 voxel_centre(int4 v, float4 origin, float h)
 {
     return origin.xyz + ((float3)((float)v.x, (float)v.y, (float)v.z) + 0.5f) * h;
-}
-
-/* packet_dist2, with the offset p - q to each lane's closest point q. */
-inline float8 packet_offset(float3 p, __global const float8 *k, float8 *ox, float8 *oy, float8 *oz)
-{
-    float8 px = (float8)(p.x) - k[0], py = (float8)(p.y) - k[1], pz = (float8)(p.z) - k[2];
-    float8 h = px * k[15] + py * k[16] + pz * k[17];
-    float8 s_ab = px * k[18] + py * k[19] + pz * k[20];
-    float8 s_bc = px * k[21] + py * k[22] + pz * k[23];
-    float8 s_ca = px * k[24] + py * k[25] + pz * k[26];
-    int8 inside = (s_ab >= 0.0f) & (s_bc >= k[27]) & (s_ca >= k[28]);
-    float8 t = clamp01_8((px * k[3] + py * k[4] + pz * k[5]) * k[12]);
-    float8 ex = px - t * k[3], ey = py - t * k[4], ez = pz - t * k[5];
-    float8 edge = ex * ex + ey * ey + ez * ez;
-    float8 cx = ex, cy = ey, cz = ez;
-    t = clamp01_8((px * k[6] + py * k[7] + pz * k[8]) * k[13]);
-    ex = px - t * k[6]; ey = py - t * k[7]; ez = pz - t * k[8];
-    float8 e2 = ex * ex + ey * ey + ez * ez;
-    int8 nearer = e2 < edge;
-    edge = nearer ? e2 : edge; cx = nearer ? ex : cx; cy = nearer ? ey : cy; cz = nearer ? ez : cz;
-    float8 bx = px - k[3], by = py - k[4], bz = pz - k[5];
-    t = clamp01_8((bx * k[9] + by * k[10] + bz * k[11]) * k[14]);
-    ex = bx - t * k[9]; ey = by - t * k[10]; ez = bz - t * k[11];
-    e2 = ex * ex + ey * ey + ez * ez;
-    nearer = e2 < edge;
-    edge = nearer ? e2 : edge; cx = nearer ? ex : cx; cy = nearer ? ey : cy; cz = nearer ? ez : cz;
-    *ox = inside ? h * k[15] : cx;
-    *oy = inside ? h * k[16] : cy;
-    *oz = inside ? h * k[17] : cz;
-    return inside ? h * h : edge;
 }
 
 /* Unit offsets (gradients of the distance) from a packet's triangles to p; 0 where p touches one. */
@@ -258,7 +248,7 @@ inline void nearest_candidates(const float3 *p, const float *d, const int *leaf,
         if (!(walk >> i & 1) || !(d[i] > 2.0f * spread)) continue;
         curve[i] = spread * spread / (2.0f * (d[i] - spread));
         float8 ox, oy, oz;
-        float8 d2 = packet_offset(p[i], packets + PACKET_FIELDS * leaf[i], &ox, &oy, &oz);
+        float8 d2 = packet_offset(p[i], packets + PACKET_RECORD * leaf[i], &ox, &oy, &oz);
         unit8(d2, &ox, &oy, &oz);
         float m = min8(d2);
         float gx[WIDTH], gy[WIDTH], gz[WIDTH], dd[WIDTH];
@@ -274,7 +264,7 @@ inline void nearest_candidates(const float3 *p, const float *d, const int *leaf,
         --sp;
         int node = stack[sp], mask = stack_m[sp] & walk;  /* bricks whose list overflowed are done */
         if (node < 0) {
-            __global const float8 *k = packets + PACKET_FIELDS * ~node;
+            __global const float8 *k = packets + PACKET_RECORD * ~node;
             for (; mask; mask &= mask - 1) {
                 int i = lowest_bit(mask);
                 float8 ox, oy, oz;
@@ -292,14 +282,14 @@ inline void nearest_candidates(const float3 *p, const float *d, const int *leaf,
             }
             continue;
         }
-        __global const float8 *w = wide + NODE_FIELDS * node;
+        __global const float8 *w = wide + WIDE_RECORD * node;
         int8 open = (int8)(0);
         for (; mask; mask &= mask - 1) {
             int i = lowest_bit(mask);
             open |= (child_dist2(p[i], w) <= reach2[i]) & (int8)(1 << i);
         }
         int child[WIDTH], bricks[WIDTH];
-        store8i(as_int8(w[14]), child);
+        store8i(as_int8(w[WIDE_REF]), child);
         store8i(open, bricks);
         for (int c = 0; c < WIDTH; ++c) {
             if (!bricks[c]) continue;
@@ -317,10 +307,11 @@ inline void nearest_candidates(const float3 *p, const float *d, const int *leaf,
 /* The largest extent along x, y or z of a leaf packet's triangles. */
 inline float packet_extent(__global const float8 *k)
 {
-    float8 bx = k[0] + k[3], by = k[1] + k[4], bz = k[2] + k[5];
-    float8 cx = k[0] + k[6], cy = k[1] + k[7], cz = k[2] + k[8];
-    float8 lx = min8v(k[0], min8v(bx, cx)), ly = min8v(k[1], min8v(by, cy)), lz = min8v(k[2], min8v(bz, cz));
-    float8 ux = max8v(k[0], max8v(bx, cx)), uy = max8v(k[1], max8v(by, cy)), uz = max8v(k[2], max8v(bz, cz));
+    float8 ax = k[PACKET_A_X], ay = k[PACKET_A_Y], az = k[PACKET_A_Z];
+    float8 bx = ax + k[PACKET_AB_X], by = ay + k[PACKET_AB_Y], bz = az + k[PACKET_AB_Z];
+    float8 cx = ax + k[PACKET_AC_X], cy = ay + k[PACKET_AC_Y], cz = az + k[PACKET_AC_Z];
+    float8 lx = min8v(ax, min8v(bx, cx)), ly = min8v(ay, min8v(by, cy)), lz = min8v(az, min8v(bz, cz));
+    float8 ux = max8v(ax, max8v(bx, cx)), uy = max8v(ay, max8v(by, cy)), uz = max8v(az, max8v(bz, cz));
     float ex = -min8(-ux) - min8(lx), ey = -min8(-uy) - min8(ly), ez = -min8(-uz) - min8(lz);
     return fmax(ex, fmax(ey, ez));
 }
@@ -363,7 +354,7 @@ __kernel void sdf_brick_distance(__global const float8 *wide, __global const flo
         brick_leaf[slot[i]] = leaf[i];
         /* Where leaves are small beside a brick, its list would overflow after a costly walk: its
          * voxels search the tree (which they then do faster than they would read a full list). */
-        if (packet_extent(packets + PACKET_FIELDS * leaf[i]) >= LIST_LEAF_VOXELS * h) walk |= 1 << i;
+        if (packet_extent(packets + PACKET_RECORD * leaf[i]) >= LIST_LEAF_VOXELS * h) walk |= 1 << i;
     }
     nearest_candidates(p, d, leaf, walk, 1.7320508f * e, e, 0.05f * h, wide, packets, candidates, slot, n);
     for (int i = 0; i < GROUP; ++i)
@@ -405,12 +396,12 @@ __kernel void sdf_voxel_distance(__global const float8 *wide, __global const flo
         float8 lanes[SUB_VOXELS];  /* per voxel, the nearest so far lane by lane: one min8 at the end */
         for (int i = 0; i < SUB_VOXELS; ++i) lanes[i] = (float8)(INFINITY);
         for (int k = 0; k < n; ++k) {
-            __global const float8 *leaf = packets + PACKET_FIELDS * list[k];
+            __global const float8 *leaf = packets + PACKET_RECORD * list[k];
             for (int i = 0; i < SUB_VOXELS; ++i) lanes[i] = min8v(lanes[i], packet_dist2(p[i], leaf));
         }
         for (int i = 0; i < SUB_VOXELS; ++i) best[i] = min8(lanes[i]);
     } else {
-        __global const float8 *leaf = packets + PACKET_FIELDS * brick_leaf[t];
+        __global const float8 *leaf = packets + PACKET_RECORD * brick_leaf[t];
         int nearest[SUB_VOXELS];
         for (int i = 0; i < SUB_VOXELS; ++i) best[i] = min8(packet_dist2(p[i], leaf));
         nearest_dist2_points(p, (1 << SUB_VOXELS) - 1, best, nearest, false, wide, packets);
@@ -423,38 +414,39 @@ __kernel void sdf_voxel_distance(__global const float8 *wide, __global const flo
  * repeated lanes weigh 0. */
 inline float packet_solid_angle(float3 p, __global const float8 *k)
 {
-    float8 ax = k[0] - (float8)(p.x), ay = k[1] - (float8)(p.y), az = k[2] - (float8)(p.z);
-    float8 bx = ax + k[3], by = ay + k[4], bz = az + k[5];
-    float8 cx = ax + k[6], cy = ay + k[7], cz = az + k[8];
+    float8 ax = k[PACKET_A_X] - (float8)(p.x), ay = k[PACKET_A_Y] - (float8)(p.y), az = k[PACKET_A_Z] - (float8)(p.z);
+    float8 bx = ax + k[PACKET_AB_X], by = ay + k[PACKET_AB_Y], bz = az + k[PACKET_AB_Z];
+    float8 cx = ax + k[PACKET_AC_X], cy = ay + k[PACKET_AC_Y], cz = az + k[PACKET_AC_Z];
     float8 la = sqrt(ax * ax + ay * ay + az * az), lb = sqrt(bx * bx + by * by + bz * bz);
     float8 lc = sqrt(cx * cx + cy * cy + cz * cz);
     float8 det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx);
     float8 div = la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (ax * cx + ay * cy + az * cz) * lb
                + (bx * cx + by * cy + bz * cz) * la;
-    float8 omega = 2.0f * atan2_8(det, div) * k[29];
+    float8 omega = 2.0f * atan2_8(det, div) * k[PACKET_REAL];
     float4 q = omega.lo + omega.hi;
     float2 r = q.lo + q.hi;
     return r.x + r.y;
 }
 
 /* The far-field part of a wide node's children at p (Barill et al. 2018): the sum of the expansions
- * of the children whose expansion centre is farther than beta times their radius (*far: those lanes).
- * Expansion records per wide node: e[0..2] centre, e[3] radius, e[4..6] area vector, e[7] trace of M,
- * e[8..15] M's first 8 entries row-major. */
+ * e of the children whose expansion centre is farther than beta times their radius (*far: those
+ * lanes). */
 inline float far_field(float3 p, float beta2, __global const float8 *e, int8 ref, int8 *far)
 {
-    float8 rx = e[0] - (float8)(p.x), ry = e[1] - (float8)(p.y), rz = e[2] - (float8)(p.z);
+    float8 rx = e[EXPANSION_CENTRE_X] - (float8)(p.x), ry = e[EXPANSION_CENTRE_Y] - (float8)(p.y);
+    float8 rz = e[EXPANSION_CENTRE_Z] - (float8)(p.z);
     float8 d2 = rx * rx + ry * ry + rz * rz;
-    *far = (d2 > beta2 * e[3] * e[3]) & (ref != 0);
+    *far = (d2 > beta2 * e[EXPANSION_RADIUS] * e[EXPANSION_RADIUS]) & (ref != 0);
     if (!any(*far)) return 0.0f;
     float8 inv2 = 1.0f / d2;
     float8 inv3 = inv2 * sqrt(inv2);
-    /* M = (e8 e9 e10; e11 e12 e13; e14 e15 trace - e8 - e12) */
-    float8 mx = e[8] * rx + e[9] * ry + e[10] * rz;
-    float8 my = e[11] * rx + e[12] * ry + e[13] * rz;
-    float8 mz = e[14] * rx + e[15] * ry + (e[7] - e[8] - e[12]) * rz;
+    float8 m_zz = e[EXPANSION_TRACE] - e[EXPANSION_M_XX] - e[EXPANSION_M_YY];
+    float8 mx = e[EXPANSION_M_XX] * rx + e[EXPANSION_M_XY] * ry + e[EXPANSION_M_XZ] * rz;
+    float8 my = e[EXPANSION_M_YX] * rx + e[EXPANSION_M_YY] * ry + e[EXPANSION_M_YZ] * rz;
+    float8 mz = e[EXPANSION_M_ZX] * rx + e[EXPANSION_M_ZY] * ry + m_zz * rz;
     float8 rmr = rx * mx + ry * my + rz * mz;
-    float8 w = (e[4] * rx + e[5] * ry + e[6] * rz + e[7] - 3.0f * rmr * inv2) * inv3;
+    float8 w = (e[EXPANSION_AREA_X] * rx + e[EXPANSION_AREA_Y] * ry + e[EXPANSION_AREA_Z] * rz + e[EXPANSION_TRACE]
+                - 3.0f * rmr * inv2) * inv3;
     w = *far ? w : (float8)(0.0f);
     float4 q = w.lo + w.hi;
     float2 r = q.lo + q.hi;
@@ -478,11 +470,11 @@ inline void winding_numbers_points(const float3 *p, int points, float *omega, fl
     while (sp > 0) {
         --sp;
         int node = stack[sp], mask = stack_m[sp];
-        int8 ref = as_int8(wide[NODE_FIELDS * node + 14]), far, opened = (int8)(0);
+        int8 ref = as_int8(wide[WIDE_RECORD * node + WIDE_REF]), far, opened = (int8)(0);
         while (mask) {
             int i = lowest_bit(mask);
             mask &= mask - 1;
-            omega[i] += far_field(p[i], beta2, expand + 16 * node, ref, &far);
+            omega[i] += far_field(p[i], beta2, expand + EXPANSION_RECORD * node, ref, &far);
             opened |= (~far & (ref != 0)) & (int8)(1 << i);
         }
         int child[WIDTH], points[WIDTH];
@@ -491,7 +483,7 @@ inline void winding_numbers_points(const float3 *p, int points, float *omega, fl
         for (int c = 0; c < WIDTH; ++c) {
             if (!points[c]) continue;
             if (child[c] < 0) {
-                __global const float8 *k = packets + PACKET_FIELDS * ~child[c];
+                __global const float8 *k = packets + PACKET_RECORD * ~child[c];
                 for (int m = points[c]; m; m &= m - 1) {
                     int i = lowest_bit(m);
                     omega[i] += packet_solid_angle(p[i], k);

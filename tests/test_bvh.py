@@ -11,16 +11,19 @@ import pytest
 
 from envbake import bvh as bvh_module
 from envbake import mesh as mesh_module
-from envbake import runtime, sdf
+from envbake import sdf
 from envbake.errors import EnvbakeError, InputError
+from envbake.layouts import EXPANSION, PACKET, WIDE
 from envbake.mesh import from_arrays, load_mesh
 from tests import meshes
 from tests.reference import sdf as ref
 
 trimesh = pytest.importorskip("trimesh")
 
-F = bvh_module.NODE_FIELDS
+F = WIDE.size
+P = PACKET.size
 W = bvh_module.WIDTH
+REF, REAL, REACH_N = WIDE.row("ref"), PACKET.row("real"), WIDE.row("reach_n")
 
 
 def _clustered():
@@ -47,8 +50,8 @@ CASES = {
 def _walk(bvh):
     """Every lane reached from the root: (node, lane, ref, the sorted triangles under it)."""
     wide = bvh.wide.reshape(-1, F, W)
-    packets = bvh.packets.reshape(-1, bvh_module.PACKET_FIELDS, W)
-    real = packets[:, 29] > 0
+    packets = bvh.packets.reshape(-1, P, W)
+    real = packets[:, REAL] > 0
     starts = np.concatenate([[0], np.cumsum(real.sum(axis=1))])
     out, seen_nodes = [], []
 
@@ -56,7 +59,7 @@ def _walk(bvh):
         seen_nodes.append(node)
         runs = []
         for lane in range(W):
-            r = int(wide[node, 14].view(np.int32)[lane])
+            r = int(wide[node, REF].view(np.int32)[lane])
             if r == 0:
                 continue
             run = np.arange(starts[~r], starts[~r + 1]) if r < 0 else under(r)
@@ -78,46 +81,49 @@ def test_tree_invariants(name):
     # every wide node reached once, every packet once, every triangle in exactly one packet
     assert sorted(nodes) == list(range(len(wide)))
     packet_refs = [~r for _, _, r, _ in lanes if r < 0]
-    assert sorted(packet_refs) == list(range(len(bvh.packets) // (bvh_module.PACKET_FIELDS * W)))
+    assert sorted(packet_refs) == list(range(len(bvh.packets) // (P * W)))
     leaf_runs = np.concatenate([run for _, _, r, run in lanes if r < 0])
     assert np.array_equal(np.sort(leaf_runs), np.arange(f))
     assert np.array_equal(np.sort(bvh.order), np.arange(f))
     np.testing.assert_array_equal(bvh.corners, np.asarray(vertices, np.float32)[np.asarray(faces)[bvh.order]])
     # the packets hold their triangles: corner a, and b - a, c - a from the float64 corners
-    packets = bvh.packets.reshape(-1, bvh_module.PACKET_FIELDS, W)
+    packets = bvh.packets.reshape(-1, P, W)
     tri64 = np.asarray(vertices, np.float64)[np.asarray(faces)[bvh.order]]
     for _, _, r, run in lanes:
         if r >= 0:
             continue
         k = len(run)
         assert 1 <= k <= W
-        np.testing.assert_array_equal(packets[~r, 0:3, :k].T, tri64[run, 0].astype(np.float32))
-        np.testing.assert_array_equal(packets[~r, 3:6, :k].T, (tri64[run, 1] - tri64[run, 0]).astype(np.float32))
-        np.testing.assert_array_equal(packets[~r, 29], np.arange(W) < k)
+        np.testing.assert_array_equal(packets[~r, PACKET.rows("a"), :k].T, tri64[run, 0].astype(np.float32))
+        np.testing.assert_array_equal(packets[~r, PACKET.rows("ab"), :k].T,
+                                      (tri64[run, 1] - tri64[run, 0]).astype(np.float32))
+        np.testing.assert_array_equal(packets[~r, REAL], np.arange(W) < k)
     for node, lane, r, run in lanes:
         corners = bvh.corners[run].reshape(-1, 3)
         record = wide[node, :, lane]
         # the box holds every corner under the lane
-        assert (record[0:3] <= corners.min(axis=0)).all() and (record[3:6] >= corners.max(axis=0)).all()
-        if record[12] >= 0:  # and the oriented box does too, in an orthonormal frame
-            offset = corners.astype(np.float64) - record[6:9]
-            n, u = record[9:12].astype(np.float64), record[16:19].astype(np.float64)
+        assert (record[WIDE.rows("lo")] <= corners.min(axis=0)).all()
+        assert (record[WIDE.rows("hi")] >= corners.max(axis=0)).all()
+        if record[REACH_N] >= 0:  # and the oriented box does too, in an orthonormal frame
+            offset = corners.astype(np.float64) - record[WIDE.rows("centre")]
+            n, u = record[WIDE.rows("n")].astype(np.float64), record[WIDE.rows("u")].astype(np.float64)
             np.testing.assert_allclose([n @ n, u @ u, n @ u], [1.0, 1.0, 0.0], atol=1e-6)
-            for axis, reach in ((n, record[12]), (u, record[13]), (np.cross(n, u), record[15])):
+            reaches = (record[WIDE.row(f"reach_{axis}")] for axis in "nuv")
+            for axis, reach in zip((n, u, np.cross(n, u)), reaches):
                 assert (np.abs(offset @ axis) <= reach).all()
             assert len(run) <= bvh_module.ORIENTED_TRIANGLES
         else:
             assert len(run) > bvh_module.ORIENTED_TRIANGLES
         # a wide node whose lane 0 has no oriented box has none anywhere (kernels/sdf.cl tests lane 0)
-        if wide[node, 12, 0] < 0:
-            assert (wide[node, 12] < 0).all()
+        if wide[node, REACH_N, 0] < 0:
+            assert (wide[node, REACH_N] < 0).all()
 
 
 @pytest.mark.parametrize("name", ["clustered", "cad-part"])
 def test_expansion_matches_brute_force_moments(name):
     vertices, faces = CASES[name]
     bvh = bvh_module.build_bvh(vertices, faces)
-    expansion = bvh.expansion.reshape(-1, 16, W)
+    expansion = bvh.expansion.reshape(-1, EXPANSION.size, W)
     tri64 = bvh.corners.astype(np.float64)  # the corners the device summed (float32)
     scale = float(np.abs(tri64).max())
     for node, lane, _, run in _walk(bvh)[0]:
@@ -129,12 +135,13 @@ def test_expansion_matches_brute_force_moments(name):
         m = np.einsum("ti,tj->ij", area_vec, centroid - centre)
         e = expansion[node, :, lane].astype(np.float64)
         total = area.sum()
-        np.testing.assert_allclose(e[0:3], centre, atol=1e-5 * scale)
-        np.testing.assert_allclose(e[4:7], area_vec.sum(axis=0), atol=1e-5 * total + 1e-12)
-        np.testing.assert_allclose(e[7], np.trace(m), atol=1e-4 * total * scale)
-        np.testing.assert_allclose(e[8:16], m.reshape(-1)[:8], atol=1e-4 * total * scale)
+        np.testing.assert_allclose(e[EXPANSION.rows("centre")], centre, atol=1e-5 * scale)
+        np.testing.assert_allclose(e[EXPANSION.rows("area")], area_vec.sum(axis=0), atol=1e-5 * total + 1e-12)
+        np.testing.assert_allclose(e[EXPANSION.row("trace")], np.trace(m), atol=1e-4 * total * scale)
+        np.testing.assert_allclose(e[EXPANSION.rows("m")], m.reshape(-1)[:8], atol=1e-4 * total * scale)
         # the radius bounds every corner: the far-field error bound needs it
-        assert e[3] >= np.linalg.norm(t.reshape(-1, 3) - e[0:3], axis=1).max()
+        radius = e[EXPANSION.row("radius")]
+        assert radius >= np.linalg.norm(t.reshape(-1, 3) - e[EXPANSION.rows("centre")], axis=1).max()
 
 
 def test_parity_tree_bounds_its_leaves():
