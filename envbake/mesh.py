@@ -89,7 +89,7 @@ def from_arrays(vertices, faces, name="mesh") -> Mesh:
         raise InputError(name, "the mesh has no triangles")
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InputError(name, "a face refers to a vertex that does not exist")
-    used = np.compress(np.bincount(faces.reshape(-1), minlength=len(vertices)) > 0, vertices, axis=0)  # 3x a mask's []
+    used = np.compress(np.bincount(faces.reshape(-1), minlength=len(vertices)) > 0, vertices, axis=0)  # quicker than a mask's []
     if not np.isfinite(used).all():
         bad = int((~np.isfinite(used).all(axis=1)).sum())
         raise InputError(name, f"{bad} vertices are NaN or infinite")
@@ -108,7 +108,7 @@ def _read(path: Path):
         plain = _read_plain_obj(path)
         if plain is not None:
             return plain
-    import trimesh  # lazily (about 1 s): `envbake --help`, the IBL commands and plain OBJ files do not pay for it
+    import trimesh  # lazily (a slow import): `envbake --help`, the IBL commands and plain OBJ files do not pay for it
     try:
         # process=False: we weld and clean ourselves, so the report counts what the file holds.
         loaded = trimesh.load(str(path), process=False, force=None)
@@ -155,9 +155,46 @@ def _read_plain_obj(path: Path):
         data = path.read_bytes()
     except OSError:
         return None
+    lines = _obj_lines(data)
+    if lines is None:
+        return None
+    data, starts, ends, is_v, is_f = lines
+    # numpy ends a parse at a bad number with a DeprecationWarning (or, under -W error, raises it):
+    # silenced once here, not in each parse: the filters are process-wide and two parses overlap
+    # (every way out waits for the vertices' parse, so it never runs past the filter)
+    with warnings.catch_warnings(), contextlib.ExitStack() as on_exit:
+        warnings.simplefilter("ignore", DeprecationWarning)
+        v_lines = np.flatnonzero(is_v)
+        v_text, v_offsets = _record_text(data, starts, ends, v_lines)
+        vertices = _Background(_parse_numbers, v_text, np.float64)  # beside the checks and the faces' parse
+        on_exit.callback(vertices.join)
+        coordinates = _tokens_per_line(_token_starts(v_text), v_offsets)
+        if (coordinates < 3).any():
+            raise InputError(path, f"line {v_lines[np.argmax(coordinates < 3)] + 1}: a vertex needs x, y and z")
+        if (coordinates != 3).any():  # w or colour columns: trimesh
+            return None
+        del v_text
+
+        f_lines = np.flatnonzero(is_f)
+        f_text, f_offsets = _record_text(data, starts, ends, f_lines)
+        del data, starts, ends
+        corners = _face_corners(f_text, f_offsets)
+        if corners is None:
+            return None
+        index, counts = corners
+        vertices = vertices.result()
+        if vertices is None or len(vertices) != 3 * len(v_lines):
+            return None
+        index = _vertex_indices(path, index, counts, f_lines, v_lines)
+        return None if index is None else (vertices.reshape(-1, 3), _fan(index, counts))
+
+
+def _obj_lines(data: bytes):
+    """(data, line starts, line ends, is_v, is_f) of an OBJ file's bytes, comments after a record
+    dropped; None where a line continues on the next or a record is not one the fast path reads."""
     if not data.endswith(b"\n"):
         data += b"\n"
-    if b"\\" in data and (b"\\\n" in data or b"\\\r\n" in data):  # line continuations (a byte's search: 20x faster)
+    if b"\\" in data and (b"\\\n" in data or b"\\\r\n" in data):  # line continuations (a byte's search first)
         return None
     b = np.frombuffer(data, np.uint8)
     hashes = np.flatnonzero(b == ord("#"))
@@ -179,53 +216,39 @@ def _read_plain_obj(path: Path):
             return None
     if not is_v.any() or not is_f.any():
         return None
+    return data, starts, ends, is_v, is_f
 
-    # numpy ends a parse at a bad number with a DeprecationWarning (or, under -W error, raises it):
-    # silenced once here, not in each parse: the filters are process-wide and two parses overlap
-    # (every way out waits for the vertices' parse, so it never runs past the filter)
-    with warnings.catch_warnings(), contextlib.ExitStack() as on_exit:
-        warnings.simplefilter("ignore", DeprecationWarning)
-        v_lines = np.flatnonzero(is_v)
-        v_text, v_offsets = _record_text(data, starts, ends, v_lines)
-        vertices = _Background(_parse_numbers, v_text, np.float64)  # beside the checks and the faces' parse
-        on_exit.callback(vertices.join)
-        coordinates = _tokens_per_line(_token_starts(v_text), v_offsets)
-        if (coordinates < 3).any():
-            raise InputError(path, f"line {v_lines[np.argmax(coordinates < 3)] + 1}: a vertex needs x, y and z")
-        if (coordinates != 3).any():  # w or colour columns: trimesh
-            return None
-        del v_text
 
-        f_lines = np.flatnonzero(is_f)
-        f_text, f_offsets = _record_text(data, starts, ends, f_lines)
-        del data, b, starts, ends, first, second, third
-        at = _token_starts(f_text)
-        counts = _tokens_per_line(at, f_offsets)
-        if (counts < 3).any():
+def _face_corners(f_text, f_offsets):
+    """(the corners' vertex indices as written, corners per face) of the `f` lines' text; None for
+    a face of fewer than three corners or an index that is not an integer."""
+    at = _token_starts(f_text)
+    counts = _tokens_per_line(at, f_offsets)
+    if (counts < 3).any():
+        return None
+    if (f_text == ord("/")).any():  # v/vt/vn: the first number of each token
+        index = _parse_indices(f_text, at)
+    else:  # numbers only: numpy's parser is quicker than reading digit columns
+        index = _parse_numbers(f_text, np.int64)
+        if index is not None and (len(index) != len(at) or (f_text == ord(".")).any() or (f_text == ord("e")).any()):
+            index = None
+    return None if index is None else (index, counts)
+
+
+def _vertex_indices(path, index, counts, f_lines, v_lines):
+    """OBJ's face indices (1-based, or negative: relative) as 0-based vertex indices; InputError for
+    an index 0; None where a relative index precedes a vertex (trimesh reads those)."""
+    if (index == 0).any():
+        line = f_lines[np.searchsorted(np.cumsum(counts), np.argmax(index == 0), side="right")] + 1
+        raise InputError(path, f"line {line}: face index 0 (OBJ indices start at 1)")
+    negative = index < 0
+    if negative.any():  # relative: -1 is the last vertex before the face's line
+        line = f_lines[np.searchsorted(np.cumsum(counts), np.argmax(negative), side="right")]
+        if v_lines[-1] > line:  # vertices after it: trimesh counts from the end of the file; so do we, there
             return None
-        if (f_text == ord("/")).any():  # v/vt/vn: the first number of each token
-            index = _parse_indices(f_text, at)
-        else:  # numbers only: numpy's parser is 4x faster than reading digit columns
-            index = _parse_numbers(f_text, np.int64)
-            if index is not None and (len(index) != len(at) or (f_text == ord(".")).any() or (f_text == ord("e")).any()):
-                index = None
-        if index is None:
-            return None
-        vertices = vertices.result()
-        if vertices is None or len(vertices) != 3 * len(v_lines):
-            return None
-        if (index == 0).any():
-            line = f_lines[np.searchsorted(np.cumsum(counts), np.argmax(index == 0), side="right")] + 1
-            raise InputError(path, f"line {line}: face index 0 (OBJ indices start at 1)")
-        negative = index < 0
-        if negative.any():  # relative: -1 is the last vertex before the face's line
-            line = f_lines[np.searchsorted(np.cumsum(counts), np.argmax(negative), side="right")]
-            if v_lines[-1] > line:  # vertices after it: trimesh counts from the end of the file; so do we, there
-                return None
-            index = np.where(negative, index + len(v_lines), index - 1)
-        else:
-            index -= 1
-        return vertices.reshape(-1, 3), _fan(index, counts)
+        return np.where(negative, index + len(v_lines), index - 1)
+    index -= 1
+    return index
 
 
 def _record_text(data: bytes, starts, ends, lines):
@@ -254,7 +277,7 @@ def _tokens_per_line(at, offsets) -> np.ndarray:
     """How many of the token starts `at` fall in each line (lines start at `offsets`)."""
     k = len(at) // len(offsets)
     if k and len(at) == k * len(offsets) and (at[::k] >= offsets).all() and (at[k - 1::k][:-1] < offsets[1:]).all():
-        return np.full(len(offsets), k)  # line i holds tokens k i .. k i + k - 1: no search (5x faster)
+        return np.full(len(offsets), k)  # line i holds tokens k i .. k i + k - 1: no search
     return np.diff(np.append(np.searchsorted(at, offsets), len(at)))
 
 
@@ -311,7 +334,7 @@ def _weld(vertices, faces):
     """Face indices into vertices merged by exact position: each vertex's rank among the distinct
     positions in lexicographic (x, y, z) order. From each coordinate's rank among its axis' values,
     packed into one int64 as far as they fit (21 bits each up to 2M vertices) and ranked again:
-    unstable argsorts, np.lexsort's stable ones are 1.7x slower. Distinct x values alone settle it."""
+    unstable argsorts, quicker than np.lexsort's stable ones. Distinct x values alone settle it."""
     bits = max(1, (len(vertices) - 1).bit_length())
     label, distinct = _dense_rank(vertices[:, 0])
     if distinct < len(vertices):  # else no two vertices share an x: y and z cannot reorder them
@@ -345,7 +368,7 @@ def _non_degenerate(vertices, faces, reach):
     edge of length 0 makes the cross product exactly 0). The mesh is scaled by a power of two
     (exact) to coordinates of at most 1 first (`reach`: the largest |coordinate| of a used vertex),
     so the cross products neither overflow at 1e200 nor underflow at 1e-200. DEGENERATE_CHUNK faces
-    at a time: their float64 temporaries stay in the caches (all at once: 1.5x slower)."""
+    at a time: their float64 temporaries stay in the caches."""
     exponent = -np.frexp(reach)[1]
     axes = np.ldexp(vertices.T, exponent, out=np.empty((3, len(vertices))))  # (3, V): np.take gives (3, faces)
     keep = np.empty(len(faces), bool)

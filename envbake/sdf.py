@@ -151,80 +151,119 @@ def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = N
         mesh = from_arrays(*mesh)
     grid = grid or grid_for(mesh, options)
     nx, ny, nz = grid.dims
-    # The kernels work in float32 in a local frame: centred on the bounds, so float32 keeps its
-    # precision near a mesh far from the origin, and in units of `unit`, the power of two at or below
-    # the voxel size, so squared distances stay far from float32's limits at any mesh scale. Scaling
-    # by a power of two is exact in every float32 operation: the distances are those the mesh's own
-    # units would give, wherever those fit float32.
-    unit = _power_of_two_below(grid.voxel_size)
-    centre = 0.5 * (np.asarray(grid.bounds_min) + np.asarray(grid.bounds_max))
-    rt = runtime.get(options.device)
-    bvh = build_bvh((mesh.vertices - centre) / unit, mesh.faces, winding=options.sign == "winding", rt=rt)
+    scene = _Scene(mesh, grid, options, tile_bricks)
     if on_bvh:
         on_bvh()
-    origin = np.zeros(4, np.float32)
-    origin[:3] = (np.asarray(grid.origin) - centre) / unit
-    h = np.float32(grid.voxel_size / unit)
-    dims = np.array([nx, ny, nz, 0], np.int32)
-    bricks = np.array([-(-nx // BRICK), -(-ny // BRICK), -(-nz // BRICK), 0], np.int32)
-    n_bricks = int(bricks[0] * bricks[1] * bricks[2])
-
-    wide = rt.to_device(bvh.wide)
-    packets = rt.wrap(bvh.packets)  # the largest array (128 bytes a triangle): no second copy on a CPU
-    winding = options.sign == "winding"
-    expand = rt.to_device(bvh.expansion) if winding else None
-    if options.sign == "parity":
-        parity = (rt.to_device(bvh.triangles), rt.to_device(bvh.bounds), rt.to_device(bvh.leaf_start),
-                  np.int32(bvh.leaf_base))
-        carry = rt.to_device(np.zeros(nx * ny, np.uint8), writable=True)  # z rows: parity of the tiles above
-    layer = int(bricks[0] * bricks[1])  # bricks per layer of bricks
-    layers = max(1, min(tile_bricks or TILE_VOXELS // BRICK ** 3, n_bricks) // layer)
-    # Tiles are slabs of whole brick layers, so rows along x and y lie inside one; the working set on
-    # both sides is one tile's buffers, sized once for the largest tile.
-    tile_z = min(layers * BRICK, nz)
-    brick_dist, brick_leaf = rt.empty(4 * layers * layer), rt.empty(4 * layers * layer)
-    candidate_count = rt.empty(4 * layers * layer)
-    candidates = rt.empty(4 * CANDIDATES * layers * layer)
-    dist = rt.empty(4 * tile_z * ny * nx)
+    sign = _SIGNS[options.sign](scene, options)
     volume = np.empty((nz, ny, nx), np.float32)
     done = 0
-    # top tile first: parity's z rows carry the crossings above a tile down to it
-    for bz in reversed(range(0, int(bricks[2]), layers)):
-        tile = _Tile(bz, min(layers, int(bricks[2]) - bz), layer, nz)
-        start = np.int32(tile.first_brick)
-        groups = -(-int(bricks[0]) // 2) * -(-int(bricks[1]) // 2) * -(-tile.layers // 2)  # 2^3 bricks each
-        rt.run("sdf_brick_distance", (groups,), wide, packets, origin, h, bricks, start,
-               np.int32(tile.bricks), brick_dist, brick_leaf, candidate_count, candidates)
+    for tile in scene.tiles():
+        slab = volume[tile.z0:tile.z1]
+        scene.distances(tile, slab)
+        inside = sign.inside(tile, slab)
+        if inside is not None:
+            np.negative(slab, out=slab, where=inside)
+        slab *= np.float32(scene.unit)  # back to mesh units (exact: a power of two)
+        done += tile.bricks
+        if progress:
+            progress(done, scene.n_bricks)
+    return volume, grid
+
+
+class _Scene:
+    """One bake's device side: the mesh's BVH in the kernels' frame, and the unsigned distances of
+    a tile at a time, into buffers sized once for the largest tile."""
+
+    def __init__(self, mesh: Mesh, grid: Grid, options: SdfOptions, tile_bricks: int | None):
+        nx, ny, nz = grid.dims
+        # The kernels work in float32 in a local frame: centred on the bounds, so float32 keeps its
+        # precision near a mesh far from the origin, and in units of `unit`, the power of two at or
+        # below the voxel size, so squared distances stay far from float32's limits at any mesh scale.
+        # Scaling by a power of two is exact in every float32 operation: the distances are those the
+        # mesh's own units would give, wherever those fit float32.
+        self.unit = _power_of_two_below(grid.voxel_size)
+        centre = 0.5 * (np.asarray(grid.bounds_min) + np.asarray(grid.bounds_max))
+        self.rt = rt = runtime.get(options.device)
+        self.bvh = build_bvh((mesh.vertices - centre) / self.unit, mesh.faces, winding=options.sign == "winding",
+                             rt=rt)
+        self.origin = np.zeros(4, np.float32)
+        self.origin[:3] = (np.asarray(grid.origin) - centre) / self.unit
+        self.h = np.float32(grid.voxel_size / self.unit)
+        self.dims = np.array([nx, ny, nz, 0], np.int32)
+        self.bricks = np.array([-(-nx // BRICK), -(-ny // BRICK), -(-nz // BRICK), 0], np.int32)
+        self.n_bricks = int(self.bricks[0] * self.bricks[1] * self.bricks[2])
+        self.wide = rt.to_device(self.bvh.wide)
+        self.packets = rt.wrap(self.bvh.packets)  # the largest array (128 bytes a triangle): no second copy on a CPU
+        # Tiles are slabs of whole brick layers, so rows along x and y lie inside one; the working set
+        # on both sides is one tile's buffers.
+        self.layer = int(self.bricks[0] * self.bricks[1])  # bricks per layer of bricks
+        self.layers = max(1, min(tile_bricks or TILE_VOXELS // BRICK ** 3, self.n_bricks) // self.layer)
+        cells = self.layers * self.layer
+        self.brick_dist, self.brick_leaf = rt.empty(4 * cells), rt.empty(4 * cells)
+        self.candidate_count = rt.empty(4 * cells)
+        self.candidates = rt.empty(4 * CANDIDATES * cells)
+        self.dist = rt.empty(4 * min(self.layers * BRICK, nz) * ny * nx)
+
+    def tiles(self):
+        """The tiles, top first: parity's z rows carry the crossings above a tile down to it."""
+        layers = int(self.bricks[2])
+        for bz in reversed(range(0, layers, self.layers)):
+            yield _Tile(bz, min(self.layers, layers - bz), self.layer, int(self.dims[2]))
+
+    def distances(self, tile: _Tile, slab: np.ndarray) -> None:
+        """The tile's unsigned distances (in kernel units) into `slab`, its layers of the volume;
+        the bricks' centre distances stay in brick_dist."""
+        rt, start = self.rt, np.int32(tile.first_brick)
+        groups = -(-int(self.bricks[0]) // 2) * -(-int(self.bricks[1]) // 2) * -(-tile.layers // 2)  # 2^3 bricks each
+        rt.run("sdf_brick_distance", (groups,), self.wide, self.packets, self.origin, self.h, self.bricks, start,
+               np.int32(tile.bricks), self.brick_dist, self.brick_leaf, self.candidate_count, self.candidates)
         items = tile.bricks * SUBS_PER_BRICK  # a work-item: a 2^3 sub-brick's voxels
         chunk = CHUNK_ITEMS // SUB_VOXELS
         for offset in range(0, items, chunk):
-            rt.run("sdf_voxel_distance", (min(chunk, items - offset),), wide, packets, origin, h, dims,
-                   bricks, start, np.int32(offset), np.int32(items), np.int32(tile.z0), brick_leaf,
-                   candidate_count, candidates, dist)
-        slab = volume[tile.z0:tile.z1]
-        rt.to_host(dist, out=slab)  # exactly the slab's bytes: the buffer's head
-        if winding:
-            near = rt.to_host(brick_dist, (tile.layers, int(bricks[1]), int(bricks[0])), np.float32)
-            inside = _winding_sign(rt, wide, expand, packets, options.beta, origin, h, grid.dims, tile,
-                                   slab, near)
-        elif options.sign == "parity":
-            depth = tile.z1 - tile.z0
-            bits = rt.to_device(np.zeros(depth * ny * nx, np.uint8), writable=True)  # the kernel flips its bits
-            for axis in range(3):
-                rows = (ny * depth, nx * depth, nx * ny)[axis]
-                rt.run("sdf_parity", (rows,), *parity, origin, h, dims, np.int32(axis), np.int32(tile.z0),
-                       np.int32(depth), carry, bits)
-            b = rt.to_host(bits, (depth, ny, nx), np.uint8)
-            inside = ((b & 1) + ((b >> 1) & 1) + ((b >> 2) & 1)) >= 2
-        else:
-            inside = None
-        if inside is not None:
-            np.negative(slab, out=slab, where=inside)
-        slab *= np.float32(unit)  # back to mesh units (exact: a power of two)
-        done += tile.bricks
-        if progress:
-            progress(done, n_bricks)
-    return volume, grid
+            rt.run("sdf_voxel_distance", (min(chunk, items - offset),), self.wide, self.packets, self.origin,
+                   self.h, self.dims, self.bricks, start, np.int32(offset), np.int32(items), np.int32(tile.z0),
+                   self.brick_leaf, self.candidate_count, self.candidates, self.dist)
+        rt.to_host(self.dist, out=slab)  # exactly the slab's bytes: the buffer's head
+
+    def brick_distances(self, tile: _Tile) -> np.ndarray:
+        """float32 (layers, by, bx): the distances from the tile's brick centres to the mesh."""
+        shape = (tile.layers, int(self.bricks[1]), int(self.bricks[0]))
+        return self.rt.to_host(self.brick_dist, shape, np.float32)
+
+
+class _Unsigned:
+    """--sign none: no voxel is inside."""
+
+    def __init__(self, scene: _Scene, options: SdfOptions):
+        pass
+
+    def inside(self, tile: _Tile, distance: np.ndarray) -> None:
+        return None
+
+
+class _ParitySign:
+    """--sign parity: inside where rays along at least two of x, y and z cross the surface an odd
+    number of times on the way out (sdf_parity, on the BVH's binary parity tree)."""
+
+    def __init__(self, scene: _Scene, options: SdfOptions):
+        rt, bvh = scene.rt, scene.bvh
+        self.scene = scene
+        self.tree = (rt.to_device(bvh.triangles), rt.to_device(bvh.bounds), rt.to_device(bvh.leaf_start),
+                     np.int32(bvh.leaf_base))
+        nx, ny = int(scene.dims[0]), int(scene.dims[1])
+        self.carry = rt.to_device(np.zeros(nx * ny, np.uint8), writable=True)  # z rows: parity of the tiles above
+
+    def inside(self, tile: _Tile, distance: np.ndarray) -> np.ndarray:
+        s, rt = self.scene, self.scene.rt
+        nx, ny = int(s.dims[0]), int(s.dims[1])
+        depth = tile.z1 - tile.z0
+        bits = rt.to_device(np.zeros(depth * ny * nx, np.uint8), writable=True)  # the kernel flips its bits
+        for axis in range(3):
+            rows = (ny * depth, nx * depth, nx * ny)[axis]
+            rt.run("sdf_parity", (rows,), *self.tree, s.origin, s.h, s.dims, np.int32(axis), np.int32(tile.z0),
+                   np.int32(depth), self.carry, bits)
+        b = rt.to_host(bits, (depth, ny, nx), np.uint8)
+        return ((b & 1) + ((b >> 1) & 1) + ((b >> 2) & 1)) >= 2
 
 
 def _check_memory(mesh: Mesh, grid: Grid, options: SdfOptions) -> None:
@@ -284,9 +323,8 @@ def _power_of_two_below(x: float) -> float:
     return math.ldexp(1.0, math.frexp(x)[1] - 1)
 
 
-def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distance, brick_dist):
-    """Inside flags (|w| > 0.5) of one tile's voxels, bool (z1 - z0, ny, nx), summing as few
-    winding numbers as it can. `distance`: the tile's unsigned distances, `brick_dist` its bricks'.
+class _WindingSign:
+    """--sign winding: inside where |w| > 0.5, summing as few winding numbers as it can.
 
     w is harmonic away from the surface, so a cell the surface cannot reach whose eight corners all
     agree by more than WINDING_MARGIN takes their answer: first each brick whose centre is farther
@@ -296,13 +334,56 @@ def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distan
     own winding number. Corners are points of grid-wide lattices (a tile's top corners are its upper
     neighbour's bottom ones, summed again the same way), so the answer does not depend on the tiling.
     """
-    nx, ny, nz = dims
-    beta = np.float32(beta)
 
-    def winding_at(base, spacing, needed, z_offset):
+    def __init__(self, scene: _Scene, options: SdfOptions):
+        self.scene = scene
+        self.expand = scene.rt.to_device(scene.bvh.expansion)
+        self.beta = np.float32(options.beta)
+
+    def inside(self, tile: _Tile, distance: np.ndarray) -> np.ndarray:
+        """bool (z1 - z0, ny, nx): the tile's inside flags; `distance`: its unsigned distances."""
+        s = self.scene
+        nx, ny = int(s.dims[0]), int(s.dims[1])
+        origin, h = s.origin, s.h
+        brick_dist = s.brick_distances(tile)
+        clear = brick_dist > np.float32((BRICK * math.sqrt(3.0) / 2.0 + 1.0) * h)
+        coarse = self._corners(clear, origin, BRICK * h, tile.bz)
+        state = np.where(clear, _corner_vote(coarse), -1)  # per brick: 1 inside, 0 outside, -1 open
+
+        depth = tile.z1 - tile.z0
+        sub = (-(-depth // 2), -(-ny // 2), -(-nx // 2))  # the tile's sub-bricks (z0 is even)
+        nearest = np.full((2 * sub[0], 2 * sub[1], 2 * sub[2]), -np.inf, np.float32)
+        nearest[:depth, :ny, :nx] = distance
+        nearest = np.maximum(nearest[0::2], nearest[1::2])  # pairwise: numpy's multi-axis max is slow
+        nearest = np.maximum(nearest[:, 0::2], nearest[:, 1::2])
+        nearest = np.maximum(nearest[:, :, 0::2], nearest[:, :, 1::2])
+        open_brick = _expand(state, 2, sub) < 0
+        sub_clear = open_brick & (nearest - math.sqrt(3.0) / 2.0 * h > (math.sqrt(3.0) + 1.0) * h)
+        fine = self._corners(sub_clear, origin, 2 * h, tile.z0 // 2)
+        sub_state = np.where(sub_clear, _corner_vote(fine), -1)
+
+        voxel_state = _expand(state, BRICK, (depth, ny, nx))
+        voxel_state = np.where(voxel_state < 0, _expand(sub_state, 2, (depth, ny, nx)), voxel_state)
+        # the voxels neither decides sum their own winding numbers
+        rest = voxel_state < 0
+        centre = origin + np.array([0.5, 0.5, 0.5, 0.0], np.float32) * h
+        own = self._sum(centre, h, rest, tile.z0)
+        return np.where(rest, np.abs(own) > 0.5, voxel_state == 1)
+
+    def _corners(self, cells, base, spacing, z_offset):
+        """The corner lattice (cells + 1 per axis) with w summed at the corners of the `cells` set
+        (NaN elsewhere: those cells are not decided by their corners)."""
+        lattice = (cells.shape[0] + 1, cells.shape[1] + 1, cells.shape[2] + 1)
+        needed = np.zeros(lattice, bool)
+        for dz, dy, dx in np.ndindex(2, 2, 2):
+            needed[dz:dz + cells.shape[0], dy:dy + cells.shape[1], dx:dx + cells.shape[2]] |= cells
+        return np.where(needed, self._sum(base, spacing, needed, z_offset), np.float32(np.nan))
+
+    def _sum(self, base, spacing, needed, z_offset):
         """Winding numbers at the lattice points base + (x, y, z_offset + z) * spacing where `needed`
         (z, y, x) is set (0 elsewhere), summed by the 2^3 blocks of points that hold any
         (sdf_winding_blocks: a block's points walk the tree together)."""
+        s, rt = self.scene, self.scene.rt
         shape = needed.shape
         padded = np.zeros(tuple(n + n % 2 for n in shape), bool)
         padded[:shape[0], :shape[1], :shape[2]] = needed
@@ -319,44 +400,14 @@ def _winding_sign(rt, wide, expand, packets, beta, origin, h, dims, tile, distan
             chunk = CHUNK_ITEMS // SUB_VOXELS  # 2^3 points a work-item
             for start in range(0, len(index), chunk):
                 count = min(chunk, len(index) - start)
-                rt.run("sdf_winding_blocks", (count,), wide, expand, packets, beta, base, np.float32(spacing),
-                       lattice, np.int32(z_offset), np.int32(start), np.int32(len(index)), device_index,
-                       device_mask, out)
+                rt.run("sdf_winding_blocks", (count,), s.wide, self.expand, s.packets, self.beta, base,
+                       np.float32(spacing), lattice, np.int32(z_offset), np.int32(start), np.int32(len(index)),
+                       device_index, device_mask, out)
             rt.to_host(out, out=w)
         return w
 
-    def corners_of(cells, base, spacing, z_offset):
-        """The corner lattice (cells + 1 per axis) with w summed at the corners of the `cells` set
-        (NaN elsewhere: those cells are not decided by their corners)."""
-        lattice = (cells.shape[0] + 1, cells.shape[1] + 1, cells.shape[2] + 1)
-        needed = np.zeros(lattice, bool)
-        for dz, dy, dx in np.ndindex(2, 2, 2):
-            needed[dz:dz + cells.shape[0], dy:dy + cells.shape[1], dx:dx + cells.shape[2]] |= cells
-        return np.where(needed, winding_at(base, spacing, needed, z_offset), np.float32(np.nan))
 
-    clear = brick_dist > np.float32((BRICK * math.sqrt(3.0) / 2.0 + 1.0) * h)
-    coarse = corners_of(clear, origin, BRICK * h, tile.bz)
-    state = np.where(clear, _corner_vote(coarse), -1)  # per brick: 1 inside, 0 outside, -1 open
-
-    depth = tile.z1 - tile.z0
-    sub = (-(-depth // 2), -(-ny // 2), -(-nx // 2))  # the tile's sub-bricks (z0 is even)
-    nearest = np.full((2 * sub[0], 2 * sub[1], 2 * sub[2]), -np.inf, np.float32)
-    nearest[:depth, :ny, :nx] = distance
-    nearest = np.maximum(nearest[0::2], nearest[1::2])  # pairwise: numpy's multi-axis max is slow
-    nearest = np.maximum(nearest[:, 0::2], nearest[:, 1::2])
-    nearest = np.maximum(nearest[:, :, 0::2], nearest[:, :, 1::2])
-    open_brick = _expand(state, 2, sub) < 0
-    sub_clear = open_brick & (nearest - math.sqrt(3.0) / 2.0 * h > (math.sqrt(3.0) + 1.0) * h)
-    fine = corners_of(sub_clear, origin, 2 * h, tile.z0 // 2)
-    sub_state = np.where(sub_clear, _corner_vote(fine), -1)
-
-    voxel_state = _expand(state, BRICK, (depth, ny, nx))
-    voxel_state = np.where(voxel_state < 0, _expand(sub_state, 2, (depth, ny, nx)), voxel_state)
-    # the voxels neither decides sum their own winding numbers
-    rest = voxel_state < 0
-    centre = origin + np.array([0.5, 0.5, 0.5, 0.0], np.float32) * h
-    own = winding_at(centre, h, rest, tile.z0)
-    return np.where(rest, np.abs(own) > 0.5, voxel_state == 1)
+_SIGNS = {"winding": _WindingSign, "parity": _ParitySign, "none": _Unsigned}
 
 
 def _corner_vote(w):
