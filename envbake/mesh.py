@@ -89,7 +89,7 @@ def from_arrays(vertices, faces, name="mesh") -> Mesh:
         raise InputError(name, "the mesh has no triangles")
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InputError(name, "a face refers to a vertex that does not exist")
-    used = np.compress(np.bincount(faces.reshape(-1), minlength=len(vertices)) > 0, vertices, axis=0)  # quicker than a mask's []
+    used = np.compress(np.bincount(faces.reshape(-1), minlength=len(vertices)) > 0, vertices, axis=0)  # quicker than []
     if not np.isfinite(used).all():
         bad = int((~np.isfinite(used).all(axis=1)).sum())
         raise InputError(name, f"{bad} vertices are NaN or infinite")

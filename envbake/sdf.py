@@ -12,7 +12,7 @@ starts from the bound d(brick centre) + |voxel - brick centre|, so the cost foll
 not triangles × voxels. The sign is the generalised winding number (Jacobson 2013; inside where
 |w| > 0.5), summed with Barill et al.'s (2018) far-field expansion, so holes, open lids and flipped
 parts still get a sensible inside; a brick or 2^3 sub-brick the surface cannot reach takes the
-answer its corners agree on (_winding_sign). `parity` counts ray crossings along x, y and z and
+answer its corners agree on (_WindingSign). `parity` counts ray crossings along x, y and z and
 takes the majority; `none` leaves the distance unsigned.
 """
 

@@ -606,7 +606,7 @@ __kernel void sdf_parity(__global const float4 *tris, __global const float4 *box
  * 2 block + (dx, dy, dz); those of mask[i] (bit dx + 2 dy + 4 dz) walk the tree together
  * (winding_numbers_points); the others are left as they are. The host lists brick corners, sub-brick
  * corners and the sub-bricks of voxels that neither decides, a tile at a time (envbake/sdf.py
- * _winding_sign). */
+ * _WindingSign). */
 __kernel void sdf_winding_blocks(__global const float8 *wide, __global const float8 *expand,
                                  __global const float8 *packets, float beta, float4 base, float spacing,
                                  int4 lattice, int z_offset, int item_offset, int count,
