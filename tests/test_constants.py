@@ -93,12 +93,12 @@ def test_ndf_ids_are_the_kernels_defines():
 
 def test_constants_are_defined_once():
     """The stages use envbake.constants' and envbake.sh's objects, not copies."""
-    from envbake import babylon_env, prefilter, sdf
+    from envbake import babylon_env, ibl_writers, prefilter, sdf
     from envbake import preview as pv
     assert prefilter.LUMINANCE is constants.LUMINANCE and pv.LUMINANCE is constants.LUMINANCE
     assert sdf.FLOAT32_MAX is constants.FLOAT32_MAX and pv.FLOAT32_MAX is constants.FLOAT32_MAX
     assert constants.FLOAT32_MAX == float(np.float32(3.4028235e38))
-    assert prefilter.FILAMENT_SH_SCALE is sh.SH9_SCALE and prefilter.SH9_BASIS is sh.SH9_BASIS
+    assert ibl_writers.FILAMENT_SH_SCALE is sh.SH9_SCALE and prefilter.SH9_BASIS is sh.SH9_BASIS
     assert babylon_env.IRRADIANCE_POLY_SCALE is sh.IRRADIANCE_POLY_SCALE
     typed = re.compile(r"0\.282095|0\.488603|1\.092548|0\.315392|0\.546274|0\.886\d+|1\.0233\d*|0\.2477\d+")
     for path in ("envbake/prefilter.py", "envbake/babylon_env.py", "kernels/prefilter.cl"):
