@@ -61,7 +61,7 @@ inline float3 equirect_dir(float u, float v)
     (t2) * 0.0028662257f)))))))))
 
 /* atan2(y, x) in (-pi, pi]: Abramowitz & Stegun 4.4.49 on [0, 1] (|error| <= 2e-8) with octant
- * reduction, in plain arithmetic (PoCL's atan2 and acos are out-of-line calls, 4x slower). */
+ * reduction, in plain arithmetic (PoCL's atan2 and acos are out-of-line calls, several times slower). */
 inline float atan2_poly(float y, float x)
 {
     float ax = x < 0.0f ? -x : x, ay = y < 0.0f ? -y : y;

@@ -29,9 +29,8 @@ inline int floor_int(float x)
  * too much across a texel for the fast paths' affine footprint */
 #define POLAR_RHO2 0.09f
 /* Texels from a pole (in face coordinates) within which resample_row8 makes exact lookups: there the
- * map's bend across a texel is a few % of the footprint (0.1 / distance in texels). At 1024² from
- * 4096 x 2048 this is 0.03 % of the polar faces' texels where POLAR_RHO2 alone made it 8 %, at the
- * same error near the poles (forest.exr at 256²: p99 1.19 % against 1.23 %). */
+ * map's bend across a texel is a few % of the footprint (0.1 / distance in texels). It sends far
+ * fewer texels to exact lookups than POLAR_RHO2 alone would, at the same error near the poles. */
 #define POLAR_TEXELS 10.0f
 
 /* The k x k sub-sample grid of texel (i, j): sub-sample (a, b) sits at face coordinates
@@ -67,7 +66,7 @@ inline float4 footprint_mean(__global const float4 *src, int w, int h, int m, in
     return sum / wsum;
 }
 
-/* The same mean for an equirect source, about 3x faster: the sub-samples' pixel positions come
+/* The same mean for an equirect source, cheaper: the sub-samples' pixel positions come
  * from the texel centre's Jacobian (the map is close to affine across one texel away from the
  * poles), and the few source pixels under the footprint are read once into a private tile.
  * Returns 0 (and leaves *mean alone) near the poles or when the footprint outgrows the tile. */
@@ -267,9 +266,8 @@ inline float8 hat8(float8 t)
 /* The k x k lookups of eight texels at pixel positions (cx, cy) + J (os, ot), for J the Jacobian
  * (jux juy; jvx jvy) and (os, ot) the sub-texel offsets, weighted 1 + gs os + gt ot, into
  * mean[0..7]: the polar faces, and side-face footprints over 2 pixels tall. Where the taps of all
- * eight stay in 3 x 4, 3 x 6 or 3 x 8 pixels (85 % of the polar faces' groups at 1024² from
- * 4096 x 2048; 4-row windows for the rest gained 2 %), the window way (WINDOW_TAPS): the same sums
- * in another order, the polar faces of that bake in 0.069 s each against 0.091 s by lookups. */
+ * eight stay in 3 x 4, 3 x 6 or 3 x 8 pixels (most of the polar faces' groups), the window way
+ * (WINDOW_TAPS): the same sums in another order, each pixel read once for the eight lanes. */
 inline void affine_taps8(__global const float4 *img, int w, int h, int k, float inv, float8 cx, float8 cy,
                          float8 jux, float8 juy, float8 jvx, float8 jvy, float8 gs, float8 gt, float4 *mean)
 {
@@ -310,11 +308,9 @@ inline void affine_taps8(__global const float4 *img, int w, int h, int k, float 
  *    integral is exact in y and in x over each pixel's hat, and to first order in the shear:
  *    pixel (r, c) weighs M0_c dH_r + M1_c dD_r, from the hat's integral and first moment across
  *    the columns and its integral and value at the ends of the rows. One strip up to 2 pixels
- *    wide (more beyond) reads 4 x 4 pixels per texel: at 4096 x 2048 -> 1024² 0.12 s for the
- *    side faces against 0.33 s for 5 x 5 lookups, and closer to the exact integral (forest.exr at
- *    256² from 1024 x 512, p99: 0.72 % against 0.95 %; two strips: 0.21 %, but 50 % slower). On
- *    the polar faces a footprint's edges slant both ways: strips there need 3x as many to match
- *    the lookups' error, and take longer;
+ *    wide (more beyond) reads 4 x 4 pixels per texel: fewer reads than k x k lookups, and closer to
+ *    the exact integral (docs/cubemap.md). On the polar faces a footprint's edges slant both ways:
+ *    strips there would need several times as many to match the lookups' error;
  *  - elsewhere: k x k lookups along the texel centre's Jacobian (the map is close to affine there),
  *    affine_taps8.
  * Row j of a face, texels i0..i0 + 7, into mean[0..7]. */
@@ -396,7 +392,7 @@ inline void resample_row8(__global const float4 *img, int w, int h, int n, int k
                     wd[q] = slope * (hat8(y1 - centre) - hat8(y0 - centre)) * wrow;
                 }
                 r0 += cy_i;
-                float8 wp[4][4];  /* each pixel's weight, all eight lanes at once: the side faces 10 % faster */
+                float8 wp[4][4];  /* each pixel's weight, all eight lanes at once */
                 for (int q = 0; q < 4; ++q)
                     for (int c = 0; c < 4; ++c)
                         wp[q][c] = wq[q] * wx[c] + wd[q] * wm[c];
@@ -415,7 +411,7 @@ inline void resample_row8(__global const float4 *img, int w, int h, int n, int k
 
 /* Above this face size, the mip weights are the solid-angle density at each texel's centre: the
  * weight ratios within a 2 x 2 block then differ from exact solid angles' by about 0.6 n^-3
- * (1e-6 at n = 128), and the exact formula would be 90 % of a 1024 -> 512 step on a CPU. */
+ * (1e-6 at n = 128), and the exact formula would cost most of a large step on a CPU. */
 #define EXACT_WEIGHTS_MAX 64
 
 /* Solid angle of texel (i, j) of an n-face, up to a factor common to the whole face. */
