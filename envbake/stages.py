@@ -83,20 +83,23 @@ def _sdf_estimate(mesh, options, container):
 
 
 STAGES: dict[str, Stage] = {s.name: s for s in (
-    Stage("cubemap", opts.CubemapOptions, opts.check_cubemap, "hdri", ("hdri.cl", "cubemap.cl", "formats.cl"),
-          memory.cubemap_estimate, Sizing("face_size", lambda o: 1, power_of_two=True), opts.CONTAINERS,
-          presets.CUBEMAP_PRESETS, ("format", "mips", "container", "zstd")),
-    Stage("prefilter", opts.PrefilterOptions, opts.check_prefilter, "hdri",
-          ("hdri.cl", "cubemap.cl", "prefilter.cl", "formats.cl"), memory.prefilter_estimate,
-          Sizing("face_size", _prefilter_smallest, power_of_two=True), opts.CONTAINERS, presets.PRESETS,
-          ("levels", "format", "container", "irradiance", "skybox", "zstd")),
-    Stage("lut", opts.LutOptions, opts.check_lut, None, ("lut.cl",), _lut_estimate,
-          Sizing("size", lambda o: 1), opts.CONTAINERS),
-    Stage("sdf", opts.SdfOptions, opts.check_sdf, "mesh", ("bvh.cl", "sdf.cl", "formats.cl"), _sdf_estimate,
-          Sizing("resolution", lambda o: 2 * o.padding + 1, also={"voxel_size": None}), opts.SDF_CONTAINERS),
+    Stage("cubemap", opts.CubemapOptions, opts.check_cubemap, input="hdri",
+          kernels=("hdri.cl", "cubemap.cl", "formats.cl"), estimate=memory.cubemap_estimate,
+          sizing=Sizing("face_size", lambda o: 1, power_of_two=True), containers=opts.CONTAINERS,
+          presets=presets.CUBEMAP_PRESETS, preset_decides=("format", "mips", "container", "zstd")),
+    Stage("prefilter", opts.PrefilterOptions, opts.check_prefilter, input="hdri",
+          kernels=("hdri.cl", "cubemap.cl", "prefilter.cl", "formats.cl"), estimate=memory.prefilter_estimate,
+          sizing=Sizing("face_size", _prefilter_smallest, power_of_two=True), containers=opts.CONTAINERS,
+          presets=presets.PRESETS,
+          preset_decides=("levels", "format", "container", "irradiance", "skybox", "zstd")),
+    Stage("lut", opts.LutOptions, opts.check_lut, input=None, kernels=("lut.cl",), estimate=_lut_estimate,
+          sizing=Sizing("size", lambda o: 1), containers=opts.CONTAINERS),
+    Stage("sdf", opts.SdfOptions, opts.check_sdf, input="mesh", kernels=("bvh.cl", "sdf.cl", "formats.cl"),
+          estimate=_sdf_estimate, sizing=Sizing("resolution", lambda o: 2 * o.padding + 1, also={"voxel_size": None}),
+          containers=opts.SDF_CONTAINERS),
     # reads what the others wrote (envbake.preview.identify) and draws it: no manifest kind
-    Stage("preview", opts.PreviewOptions, opts.check_preview, "bake", ("preview.cl",), None, None, (),
-          buildable=False),
+    Stage("preview", opts.PreviewOptions, opts.check_preview, input="bake", kernels=("preview.cl",),
+          estimate=None, sizing=None, containers=(), buildable=False),
 )}
 
 
@@ -130,7 +133,8 @@ def open_input(stage: Stage, source, options, outputs: list, container: str | No
     if stage.input == "hdri":
         from .hdri import read_hdri
 
-        return read_hdri(source, options.layout, inf_value=inf_value, device=options.device)
+        extra = {} if inf_value is None else {"inf_value": inf_value}
+        return read_hdri(source, options.layout, device=options.device, **extra)
     if stage.input == "mesh":
         from .mesh import load_mesh
 
