@@ -25,7 +25,8 @@ from typing import Callable
 import numpy as np
 
 from . import containers, runtime
-from .options import GEOMETRIES, LUT_DEFAULTS, NDFS, LutOptions, check_lut as check_options
+from .constants import NDF_IDS
+from .options import GEOMETRIES, LUT_DEFAULTS, LutOptions, check_lut as check_options
 from .stages import STAGES, open_input
 from .texture import Texture
 
@@ -69,7 +70,7 @@ def bake(options: LutOptions = LUT_DEFAULTS, progress: Progress | None = None) -
     bands = range(0, n, band)
     for done, row0 in enumerate(bands, 1):
         rows = min(band, n - row0)
-        rt.run("brdf_lut", (n, rows), np.int32(n), np.int32(row0), np.int32(NDFS.index(options.ndf)),
+        rt.run("brdf_lut", (n, rows), np.int32(n), np.int32(row0), np.int32(NDF_IDS[options.ndf]),
                np.int32(GEOMETRIES.index(options.geometry)), np.int32(options.multiscatter),
                np.int32(chunks), nodes_buf, weights_buf, np.int32(len(phi_rule)), phi_buf,
                np.float32(panel_width(options.samples)), out)

@@ -18,8 +18,9 @@
  */
 
 #include "common.h"
+/* NDF_GGX, NDF_BECKMANN: the ids of envbake.constants.NDF_IDS */
+#include "microfacet.h"
 
-#define NDF_GGX 0
 #define GEOMETRY_CORRELATED 0
 #define MAX_BREAKS 5
 

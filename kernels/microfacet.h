@@ -1,4 +1,4 @@
-/* microfacet.h — the normal distribution functions, shared by the prefilter and preview kernels. */
+/* microfacet.h — the normal distribution functions, shared by the prefilter, preview and lut kernels. */
 #ifndef ENVBAKE_MICROFACET_H
 #define ENVBAKE_MICROFACET_H
 

@@ -85,10 +85,10 @@ def test_sh9_basis_text_names_the_published_constants():
 def test_ndf_ids_are_the_kernels_defines():
     from envbake.options import NDFS
     assert tuple(constants.NDF_IDS) == NDFS
-    for header in ("microfacet.h", "lut.cl"):
-        defines = dict(re.findall(r"#define NDF_(\w+) (\d+)", (ROOT / "kernels" / header).read_text()))
-        for name, value in defines.items():
-            assert constants.NDF_IDS[name.lower()] == int(value), (header, name)
+    defines = dict(re.findall(r"#define NDF_(\w+) (\d+)", (ROOT / "kernels" / "microfacet.h").read_text()))
+    assert {name.lower(): int(value) for name, value in defines.items()} == constants.NDF_IDS
+    for kernel in (ROOT / "kernels").glob("*.cl"):  # the ids are defined in microfacet.h alone
+        assert "#define NDF_" not in kernel.read_text(), kernel.name
 
 
 def test_constants_are_defined_once():
