@@ -517,9 +517,9 @@ def _manifest_check(seed: Seed):
                 assert keep_going or "matches no file" in job.error, job.error
                 assert job.error.startswith(str(seed.path)) and "\n" not in job.error, job.error
                 continue
-            _, _, class_name, check_name, _ = eb.KINDS[job.kind]
-            assert type(job.options) is getattr(stage_options, class_name)
-            getattr(stage_options, check_name)(job.options)
+            stage = eb.KINDS[job.kind]
+            assert type(job.options) is getattr(stage_options, stage.options.__name__)
+            stage.check(job.options)
             for name, value in dataclasses.asdict(job.options).items():
                 assert not isinstance(value, float) or math.isfinite(value), (name, value)
             assert isinstance(job.output, str) and job.output

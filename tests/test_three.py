@@ -206,7 +206,7 @@ def test_three_preset_writes_the_same_bytes_and_nothing_on_failure(tmp_path, sun
 
     old = (first / "px.hdr").read_bytes()
     (first / "nx.hdr").unlink()
-    real, calls = cubemap._write_radiance, []
+    real, calls = cubemap.write_hdr, []
 
     def failing(target, tmp, rgb):
         calls.append(target)
@@ -214,7 +214,7 @@ def test_three_preset_writes_the_same_bytes_and_nothing_on_failure(tmp_path, sun
             raise OSError("disk full")
         real(target, tmp, rgb)
 
-    monkeypatch.setattr(cubemap, "_write_radiance", failing)
+    monkeypatch.setattr(cubemap, "write_hdr", failing)
     with pytest.raises(OSError):
         cubemap.cubemap(sunset, first, CubemapOptions(face_size=32, preset="three"))
     assert len(calls) == 4
