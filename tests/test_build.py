@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import shutil
 import signal
@@ -21,7 +22,7 @@ import envbake
 from envbake import build as eb
 from envbake.build import BuildOptions, ManifestError
 
-from .conftest import run_cli
+from .conftest import ROOT, no_constant, run_cli
 from .test_cubemap import write_image
 
 CUBE_OBJ = """v -1 -1 -1\nv 1 -1 -1\nv 1 1 -1\nv -1 1 -1\nv -1 -1 1\nv 1 -1 1\nv 1 1 1\nv -1 1 1
@@ -491,3 +492,63 @@ def test_python_api_exposes_the_stages_and_their_options(tmp_path):
     child = subprocess.run([sys.executable, "-c", "import envbake, sys; print(sorted(m for m in sys.modules "
                             "if m.startswith('envbake')))"], capture_output=True, text=True, check=True)
     assert child.stdout.strip() == "['envbake']"  # nothing heavy until used
+
+
+# -- defects the fuzzers (test_fuzz.py) found, each on a file made by hand, failing before its fix ----
+
+@pytest.mark.parametrize("bake,problem", [
+    ('kind = ["sdf"]\ninputs = "a.obj"\noutput = "a.ktx2"', "unknown kind"),
+    ('kind = "cubemap"\ninputs = "a.exr"\noutput = "a.ktx2"\nrotate = nan', "--rotate must be a finite number"),
+    ('kind = "prefilter"\ninputs = "a.exr"\noutput = "a_ibl"\nrotate = -inf', "--rotate must be a finite number"),
+    ('kind = "sdf"\ninputs = "a.obj"\noutput = "a.ktx2"\nbeta = inf', "beta must be a finite number"),
+], ids=["kind is a list", "rotate nan", "rotate -inf", "beta inf"])
+def test_manifest_values_of_the_wrong_type_or_not_finite_are_manifest_errors(tmp_path, bake, problem):
+    from envbake import build as eb
+
+    (tmp_path / "envbake.toml").write_text("[[bake]]\n" + bake + "\n")
+    with pytest.raises(eb.ManifestError, match=problem) as err:
+        eb.plan(tmp_path / "envbake.toml")
+    assert str(err.value).startswith(f"{tmp_path / 'envbake.toml'}:")
+
+
+LUT_BAKE = '[[bake]]\nkind = "lut"\noutput = "lut.ktx2"\nsize = 8\n'
+
+
+@pytest.mark.parametrize("state", ["[]", '{"version": 1, "outputs": []}', '{"version": 1, "outputs": {"lut.ktx2": 7}}'])
+def test_a_damaged_state_file_means_rebake(tmp_path, state):
+    """The state file is envbake's own record: whatever it holds, a build reads it as "nothing known"
+    (it crashed on a JSON list, or on outputs that are not a table)."""
+    from envbake import build as eb
+
+    (tmp_path / "envbake.toml").write_text(LUT_BAKE)
+    (tmp_path / eb.STATE_FILE).write_text(state)
+    result = eb.build(tmp_path / "envbake.toml", eb.BuildOptions(dry_run=True))
+    assert [job.status for job in result.jobs] == ["would-bake"]
+
+
+def test_a_state_file_cannot_make_a_rebake_delete_another_file_or_write_nan(tmp_path):
+    """A build deletes the outputs a job wrote last time and no longer writes; a state file listing
+    the manifest's input (or anything else) as such an output made the re-bake delete it. And the
+    entries of other outputs were written back as they were, NaN included."""
+    from envbake import build as eb
+
+    (tmp_path / "envbake.toml").write_text(LUT_BAKE)
+    (tmp_path / "keep.txt").write_text("not an output")
+    state = {"version": eb.STATE_VERSION, "outputs": {
+        "lut.ktx2": {"key": "0" * 64, "outputs": {"keep.txt": "0" * 64, "../keep.txt": "0" * 64}},
+        "other.ktx2": {"key": "0" * 64, "outputs": {"other.ktx2": "0" * 64}, "note": math.nan}}}
+    (tmp_path / eb.STATE_FILE).write_text(json.dumps(state))
+    result = eb.build(tmp_path / "envbake.toml", eb.BuildOptions(jobs=1))
+    assert [job.status for job in result.jobs] == ["baked"]
+    assert (tmp_path / "keep.txt").read_text() == "not an output" and (tmp_path / "lut.ktx2").is_file()
+    saved = json.loads((tmp_path / eb.STATE_FILE).read_text(), parse_constant=no_constant)["outputs"]
+    assert saved["other.ktx2"] == {"key": "0" * 64, "outputs": {"other.ktx2": "0" * 64}}
+
+
+def test_an_input_that_is_a_device_fails_its_job_instead_of_hashing_forever(tmp_path):
+    (tmp_path / "envbake.toml").write_text('[[bake]]\nkind = "sdf"\ninputs = "/dev/zero"\noutput = "z.ktx2"\n')
+    code = ("import sys, envbake; r = envbake.build(sys.argv[1], envbake.BuildOptions(dry_run=True)); "
+            "print(r.jobs[0].status, r.jobs[0].error)")
+    proc = subprocess.run([sys.executable, "-c", code, str(tmp_path / "envbake.toml")], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.stdout.strip() == "failed /dev/zero: is not a regular file", proc.stderr

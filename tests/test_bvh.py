@@ -270,3 +270,22 @@ def test_fast_obj_reader_hands_odd_faces_to_trimesh(tmp_path, text):
     path = tmp_path / "m.obj"
     path.write_text(text)
     assert mesh_module._read_plain_obj(path) is None
+
+
+# -- defects the fuzzers (test_fuzz.py) found, each on a file made by hand, failing before its fix ----
+
+@pytest.mark.parametrize("text,problem", [
+    ("v 0 0\nv 1 0 0 5\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\n", "line 1: a vertex needs x, y and z"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", "line 4: face index 0"),
+    ("v 0 0\nv 1 0\nv 0 1\nusemap x\nf 1 2 3\n", "vertices have 2 coordinates"),   # usemap: trimesh reads it
+], ids=["misaligned coordinates", "index 0", "two coordinates through trimesh"])
+def test_obj_vertices_need_three_coordinates_and_indices_start_at_1(tmp_path, text, problem):
+    """Six numbers over two `v` lines made two vertices of three (the count was checked in total);
+    index 0 went to trimesh, which read it as some vertex; trimesh's 2-column vertices crashed."""
+    from envbake.errors import InputError
+    from envbake.mesh import load_mesh
+
+    (tmp_path / "m.obj").write_text(text)
+    with pytest.raises(InputError, match=problem) as err:
+        load_mesh(tmp_path / "m.obj")
+    assert str(err.value).startswith(str(tmp_path / "m.obj"))

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
+import struct
 
 import numpy as np
 import pytest
 
-from .conftest import SAMPLE_HDRI, run_cli
+from .conftest import SAMPLE_HDRI, no_constant, run_cli
 from .test_cubemap import direction_coded, write_image
 
 
@@ -121,3 +122,38 @@ def test_devices_lists_and_marks_default():
 def test_bad_device_is_a_clear_error(tmp_path):
     proc = run_cli("cubemap", SAMPLE_HDRI, "-o", tmp_path / "c.ktx2", "--device", "no-such-device", check=1)
     assert "no OpenCL device matches 'no-such-device'" in proc.stderr
+
+
+# -- defects the fuzzers (test_fuzz.py) found, each on a file made by hand, failing before its fix ----
+
+def test_info_reports_non_finite_texels_in_strict_json(tmp_path):
+    """A KTX2 level with NaN and infinities: `info --json` is strict JSON, with min/max/mean of the
+    finite texels and the count of the others (json.dumps wrote NaN before)."""
+    from envbake import ktx2
+    from envbake.texture import Texture
+
+    level = np.arange(2 * 3 * 4, dtype=np.float32).reshape(2, 3, 4)
+    data = bytearray(ktx2.encode(Texture("2d", [level], "rgba32f")))
+    level[0, 0, 0], level[1, 2, 0], level[0, 1, 1] = np.nan, np.inf, -np.inf
+    level[..., 3] = np.nan      # a channel with no finite texel
+    (offset,) = struct.unpack_from("<Q", data, 80)
+    data[offset:offset + level.nbytes] = level.astype("<f4").tobytes()  # the writer itself stores none of them
+    path = tmp_path / "nan.ktx2"
+    path.write_bytes(bytes(data))
+    proc = run_cli("info", path, "--json", check=0)
+    stats = json.loads(proc.stdout, parse_constant=no_constant)["level_stats"][0]
+    flat = level.reshape(-1, 4).astype(np.float64)
+    for c in range(3):
+        good = flat[np.isfinite(flat[:, c]), c]
+        assert (stats["min"][c], stats["max"][c]) == (good.min(), good.max())
+        assert stats["mean"][c] == pytest.approx(good.mean(), rel=1e-12)
+    assert stats["non_finite"] == [2, 1, 0, 6] and stats["min"][3] is None
+    assert "non-finite [2, 1, 0, 6]" in run_cli("info", path, check=0).stdout
+
+
+def test_containers_read_refuses_a_folder(tmp_path):
+    from envbake import containers
+    from envbake.errors import InputError
+
+    with pytest.raises(InputError, match="is not a regular file"):
+        containers.read(tmp_path)

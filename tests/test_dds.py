@@ -381,3 +381,27 @@ def test_good_file_is_accepted(tmp_path):
     path = tmp_path / "good.dds"
     path.write_bytes(GOOD)
     assert dds.read(path)["mip_count"] == 3
+
+
+# -- defects the fuzzers (test_fuzz.py) found, each on a file made by hand, failing before its fix ----
+
+def test_dds_and_ktx1_sizes_beyond_int64_are_rejected(tmp_path):
+    """4194304^3 texels is 2^66: np.prod wrapped it to 0, so a bare header passed the size check
+    and the reshape crashed."""
+    from envbake import dds
+    from envbake.errors import InputError
+
+    from .test_ktx2 import GL_FLOAT, GL_RGBA, GL_RGBA32F, ktx1_file, make_texture
+
+    header = bytearray(dds.encode(make_texture("r8", "3d"))[:dds.HEADER_BYTES])
+    struct.pack_into("<5I", header, 12, 1 << 22, 1 << 22, 0, 1 << 22, 1)   # height width pitch depth mips
+    struct.pack_into("<I", header, 8, struct.unpack_from("<I", header, 8)[0] & ~0x8)  # no pitch flag
+    (tmp_path / "huge.dds").write_bytes(bytes(header))
+    with pytest.raises(InputError, match="truncated data"):
+        dds.read(tmp_path / "huge.dds")
+    ktx1 = bytearray(ktx1_file(GL_FLOAT, 4, GL_RGBA, GL_RGBA32F, 4, 4, 1, [[b""]], kv=()))
+    struct.pack_into("<3I", ktx1, 36, 1 << 22, 1 << 22, 1 << 20)  # width height depth: 2^64 texels
+    (tmp_path / "huge.ktx").write_bytes(bytes(ktx1))
+    with pytest.raises(InputError, match="imageSize 0"):
+        from envbake import ktx2
+        ktx2.read_ktx1(tmp_path / "huge.ktx")

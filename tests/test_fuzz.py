@@ -23,7 +23,10 @@ Each fuzzer runs in a child process, which:
   - bounds each case with SIGALRM (Python code), and the parent's subprocess timeout ends a hang
     in C code.
 Then a few rejected cases go through the real command line: exit 1 (or 2), one line on stderr
-naming the file, no traceback. Run with -s to see the case counts and times.
+naming the file, no traceback. Run with -s to see the case counts and times; --fuzz-cases N (or
+ENVBAKE_FUZZ_CASES=N) runs N cases per fuzzer. The defects they found are tested on files made by
+hand in the tests of the modules they were in (test_ktx2, test_dds, test_cli, test_bvh, test_build,
+test_preview).
 """
 
 from __future__ import annotations
@@ -50,7 +53,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .conftest import ROOT, run_cli
+from .conftest import ROOT, no_constant, run_cli
 
 CASE_SECONDS = 5.0          # one case; the readers take milliseconds (5 s leaves room for a loaded machine)
 # A case may allocate ALLOC_FACTOR times the bytes of its files plus ALLOC_SLACK. Honest reading
@@ -589,23 +592,14 @@ def _state_check(seed: Seed):
 
 # -- preview's sidecars and manifest.json ----------------------------------------------------------
 
-PREVIEW = dict(width=160, height=96, columns=6, samples=4)   # the smallest a LUT sheet takes
 PREVIEW_SLACK = 96 << 20   # a preview's own buffers (pictures, HDRI tables, kernels' outputs)
 
 
 def _preview_seeds(tmp: Path) -> list[Seed]:
     """Real outputs of tiny bakes: an IBL folder, a LUT, an SDF volume as KTX2 and as raw."""
-    import envbake
+    from .test_preview import tiny_bakes
 
-    from .test_cubemap import write_image
-
-    rng = np.random.default_rng(0)
-    write_image(tmp / "sky.exr", rng.uniform(0, 2, (16, 32, 3)).astype(np.float32))
-    envbake.prefilter(str(tmp / "sky.exr"), str(tmp / "sky_ibl"), envbake.PrefilterOptions(face_size=8))
-    envbake.lut(str(tmp / "lut.ktx2"), envbake.LutOptions(size=16))
-    (tmp / "tet.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
-    envbake.sdf(str(tmp / "tet.obj"), str(tmp / "tet.ktx2"), envbake.SdfOptions(resolution=8, padding=1))
-    envbake.sdf(str(tmp / "tet.obj"), str(tmp / "tet.raw"), envbake.SdfOptions(resolution=8, padding=1, container="raw"))
+    tiny_bakes(tmp)
     seeds = []
     for name, target, sidecar in (("IBL manifest.json", "sky_ibl", "sky_ibl/manifest.json"),
                                   ("LUT sidecar (--lut of the IBL)", "sky_ibl", "lut.ktx2.json"),
@@ -622,25 +616,25 @@ def _preview_check(seed: Seed):
     figures that are strict JSON (no NaN or infinity written)."""
     import envbake.preview as pv
 
+    from .test_preview import PREVIEW
+
     out = seed.extra["root"] / "preview.png"
     options = pv.PreviewOptions(**PREVIEW, lut=str(seed.extra["root"] / "lut.ktx2"))
     result = pv.preview(seed.extra["target"], out, options)
     assert result.image.shape == (PREVIEW["height"], PREVIEW["width"], 3) and result.image.dtype == np.uint8
-    json.loads(out.with_suffix(".json").read_text(), parse_constant=_no_constant)
+    json.loads(out.with_suffix(".json").read_text(), parse_constant=no_constant)
 
 
-def _no_constant(name):
-    raise AssertionError(f"{name} in a written JSON file")
-
-
-# name -> (seed maker, check, cases); each run takes a few seconds on a 2-core machine.
+# name -> (seed maker, check, cases). Each count reaches, with room to spare, the first case that
+# hits each defect the fuzzers found in the code before its fix (docs/testing.md lists them); a long
+# run takes --fuzz-cases N.
 FUZZERS = {
-    "ktx2": (_ktx2_seeds, _texture_check, 2000),
-    "ktx1": (_ktx1_seeds, _texture_check, 2500),
-    "dds": (_dds_seeds, _texture_check, 2000),
-    "obj": (_obj_seeds, _obj_check, 600),
-    "manifest": (_manifest_seeds, _manifest_check, 800),
-    "state": (_state_seeds, _state_check, 1500),
+    "ktx2": (_ktx2_seeds, _texture_check, 400),
+    "ktx1": (_ktx1_seeds, _texture_check, 400),
+    "dds": (_dds_seeds, _texture_check, 400),
+    "obj": (_obj_seeds, _obj_check, 300),
+    "manifest": (_manifest_seeds, _manifest_check, 400),
+    "state": (_state_seeds, _state_check, 600),
     "preview": (_preview_seeds, _preview_check, 200),
 }
 
@@ -656,11 +650,13 @@ def _names_file(message: str, seed: Seed) -> bool:
 # The child process
 
 
-def child_main(name: str, folder: str) -> None:
-    """Run fuzzer `name` on seeds made in `folder`; print one JSON line of results."""
+def child_main(name: str, folder: str, cases: str = "") -> None:
+    """Run fuzzer `name` (`cases` cases, or its own count) on seeds made in `folder`; print one JSON
+    line of results."""
     from envbake.errors import EnvbakeError
 
-    make_seeds, check, cases = FUZZERS[name]
+    make_seeds, check, default_cases = FUZZERS[name]
+    cases = int(cases) if cases else default_cases
     tmp = Path(folder)
     seeds = make_seeds(tmp)
     failures, kept = [], []
@@ -780,17 +776,19 @@ def _keep(tmp: Path, name: str, seed: Seed, case: int, message: str) -> dict:
 # The tests
 
 
-def _run_fuzzer(name: str, folder: Path) -> dict:
+def _run_fuzzer(name: str, folder: Path, cases: int | None = None) -> dict:
     proc = subprocess.run([sys.executable, "-c", "import sys; from tests.test_fuzz import child_main; "
-                           "child_main(*sys.argv[1:])", name, str(folder)],
-                          cwd=ROOT, capture_output=True, text=True, timeout=CHILD_TIMEOUT)
+                           "child_main(*sys.argv[1:])", name, str(folder), str(cases or "")],
+                          cwd=ROOT, capture_output=True, text=True,
+                          timeout=CHILD_TIMEOUT * max(1, (cases or 0) / FUZZERS[name][2]))
     assert proc.returncode == 0 and proc.stdout.strip(), f"fuzzer {name} died:\n{proc.stdout}\n{proc.stderr[-3000:]}"
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.fuzz
 @pytest.mark.parametrize("name", list(FUZZERS))
-def test_fuzz(name, tmp_path):
-    result = _run_fuzzer(name, tmp_path)
+def test_fuzz(name, tmp_path, fuzz_cases):
+    result = _run_fuzzer(name, tmp_path, fuzz_cases)
     counts = ", ".join(f"{n} {outcome}" for outcome, n in sorted(result["outcomes"].items()))
     print(f"\nfuzz {name}: {result['cases']} cases in {result['seconds']} s ({counts}), slowest case "
           f"{result['slowest_case']} s, "
@@ -810,280 +808,3 @@ def test_fuzz(name, tmp_path):
         assert "\n" not in line and line.startswith("envbake: error: " + kept["names"]), what
         if "-o" in kept["argv"]:
             assert not Path(kept["argv"][kept["argv"].index("-o") + 1]).exists(), what
-
-
-# ------------------------------------------------------------------------------------------------
-# The defects the fuzzers found, each on a file made by hand (each fails on the code before its fix)
-
-
-def _ktx2_header(**fields) -> bytearray:
-    """A valid 1x1 rgba16f KTX2 file (zstd), with header fields set by name."""
-    from envbake import ktx2
-    from envbake.texture import Texture
-
-    data = bytearray(ktx2.encode(Texture("2d", [np.zeros((1, 1, 4), np.float32)], "rgba16f"), zstd_level=3))
-    for name, value in fields.items():
-        struct.pack_into("<I", data, {"width": 20, "height": 24}[name], value)
-    return data
-
-
-def test_a_small_zstd_ktx2_claiming_gigabytes_fails_without_allocating_them(tmp_path):
-    """A 300-byte file: a 32768 x 32768 level (8 GiB uncompressed, as the level index says) whose
-    zstd frame has no content size. The old reader handed that length to zstd, which allocated it."""
-    import zstandard
-
-    from envbake import ktx2
-    from envbake.errors import InputError
-
-    data = _ktx2_header(width=1 << 15, height=1 << 15)
-    (offset, _, _) = struct.unpack_from("<3Q", data, 80)
-    frame = zstandard.ZstdCompressor(write_content_size=False).compress(bytes(64))
-    data = data[:offset] + frame
-    struct.pack_into("<3Q", data, 80, offset, len(frame), (1 << 30) * 8)
-    path = tmp_path / "bomb.ktx2"
-    path.write_bytes(bytes(data))
-    tracemalloc.start()
-    try:
-        with pytest.raises(InputError, match="level 0 inflates to 64 bytes"):
-            ktx2.read(path)
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
-    assert len(data) < 400 and peak < 8 << 20
-
-
-def test_ktx2_zstd_and_zlib_levels_still_read(tmp_path):
-    """The inflate in pieces gives the texels back (zstd as written; zlib, scheme 3, made here)."""
-    import zlib
-
-    from envbake import ktx2
-
-    from .test_ktx2 import make_texture
-
-    tex = make_texture("rgba32f", "2d", seed=4)
-    for scheme in (2, 3):
-        data = bytearray(ktx2.encode(tex, zstd_level=3))
-        if scheme == 3:  # swap each zstd level for its zlib stream, rebuilding the level index
-            levels = [struct.unpack_from("<3Q", data, 80 + 24 * i) for i in range(len(tex.levels))]
-            end = min(offset for offset, _, _ in levels)
-            body, index = bytearray(data[:end]), []
-            for offset, length, raw_length in reversed(levels):  # smallest level first, as stored
-                import zstandard
-                stream = zlib.compress(zstandard.ZstdDecompressor().decompress(bytes(data[offset:offset + length])))
-                index.append((len(body), len(stream), raw_length))
-                body += stream
-            for i, entry in enumerate(reversed(index)):
-                struct.pack_into("<3Q", body, 80 + 24 * i, *entry)
-            struct.pack_into("<I", body, 44, 3)
-            data = body
-        (tmp_path / "z.ktx2").write_bytes(bytes(data))
-        got = ktx2.read(tmp_path / "z.ktx2")
-        assert got["supercompression"] == ("zstd" if scheme == 2 else "zlib")
-        for a, b in zip(got["levels"], tex.levels):
-            np.testing.assert_array_equal(a, b)
-
-
-def test_dds_and_ktx1_sizes_beyond_int64_are_rejected(tmp_path):
-    """4194304^3 texels is 2^66: np.prod wrapped it to 0, so a bare header passed the size check
-    and the reshape crashed."""
-    from envbake import dds
-    from envbake.errors import InputError
-
-    from .test_ktx2 import GL_FLOAT, GL_RGBA, GL_RGBA32F, ktx1_file, make_texture
-
-    header = bytearray(dds.encode(make_texture("r8", "3d"))[:dds.HEADER_BYTES])
-    struct.pack_into("<5I", header, 12, 1 << 22, 1 << 22, 0, 1 << 22, 1)   # height width pitch depth mips
-    struct.pack_into("<I", header, 8, struct.unpack_from("<I", header, 8)[0] & ~0x8)  # no pitch flag
-    (tmp_path / "huge.dds").write_bytes(bytes(header))
-    with pytest.raises(InputError, match="truncated data"):
-        dds.read(tmp_path / "huge.dds")
-    ktx1 = bytearray(ktx1_file(GL_FLOAT, 4, GL_RGBA, GL_RGBA32F, 4, 4, 1, [[b""]], kv=()))
-    struct.pack_into("<3I", ktx1, 36, 1 << 22, 1 << 22, 1 << 20)  # width height depth: 2^64 texels
-    (tmp_path / "huge.ktx").write_bytes(bytes(ktx1))
-    with pytest.raises(InputError, match="imageSize 0"):
-        from envbake import ktx2
-        ktx2.read_ktx1(tmp_path / "huge.ktx")
-
-
-def test_info_reports_non_finite_texels_in_strict_json(tmp_path):
-    """A KTX2 level with NaN and infinities: `info --json` is strict JSON, with min/max/mean of the
-    finite texels and the count of the others (json.dumps wrote NaN before)."""
-    from envbake import ktx2
-    from envbake.texture import Texture
-
-    level = np.arange(2 * 3 * 4, dtype=np.float32).reshape(2, 3, 4)
-    data = bytearray(ktx2.encode(Texture("2d", [level], "rgba32f")))
-    level[0, 0, 0], level[1, 2, 0], level[0, 1, 1] = np.nan, np.inf, -np.inf
-    level[..., 3] = np.nan      # a channel with no finite texel
-    (offset,) = struct.unpack_from("<Q", data, 80)
-    data[offset:offset + level.nbytes] = level.astype("<f4").tobytes()  # the writer itself stores none of them
-    path = tmp_path / "nan.ktx2"
-    path.write_bytes(bytes(data))
-    proc = run_cli("info", path, "--json", check=0)
-    stats = json.loads(proc.stdout, parse_constant=_no_constant)["level_stats"][0]
-    flat = level.reshape(-1, 4).astype(np.float64)
-    for c in range(3):
-        good = flat[np.isfinite(flat[:, c]), c]
-        assert (stats["min"][c], stats["max"][c]) == (good.min(), good.max())
-        assert stats["mean"][c] == pytest.approx(good.mean(), rel=1e-12)
-    assert stats["non_finite"] == [2, 1, 0, 6] and stats["min"][3] is None
-    assert "non-finite [2, 1, 0, 6]" in run_cli("info", path, check=0).stdout
-
-
-def test_containers_read_refuses_a_folder(tmp_path):
-    from envbake import containers
-    from envbake.errors import InputError
-
-    with pytest.raises(InputError, match="is not a regular file"):
-        containers.read(tmp_path)
-
-
-@pytest.mark.parametrize("text,problem", [
-    ("v 0 0\nv 1 0 0 5\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\n", "line 1: a vertex needs x, y and z"),
-    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", "line 4: face index 0"),
-    ("v 0 0\nv 1 0\nv 0 1\nusemap x\nf 1 2 3\n", "vertices have 2 coordinates"),   # usemap: trimesh reads it
-], ids=["misaligned coordinates", "index 0", "two coordinates through trimesh"])
-def test_obj_vertices_need_three_coordinates_and_indices_start_at_1(tmp_path, text, problem):
-    """Six numbers over two `v` lines made two vertices of three (the count was checked in total);
-    index 0 went to trimesh, which read it as some vertex; trimesh's 2-column vertices crashed."""
-    from envbake.errors import InputError
-    from envbake.mesh import load_mesh
-
-    (tmp_path / "m.obj").write_text(text)
-    with pytest.raises(InputError, match=problem) as err:
-        load_mesh(tmp_path / "m.obj")
-    assert str(err.value).startswith(str(tmp_path / "m.obj"))
-
-
-@pytest.mark.parametrize("bake,problem", [
-    ('kind = ["sdf"]\ninputs = "a.obj"\noutput = "a.ktx2"', "unknown kind"),
-    ('kind = "cubemap"\ninputs = "a.exr"\noutput = "a.ktx2"\nrotate = nan', "--rotate must be a finite number"),
-    ('kind = "prefilter"\ninputs = "a.exr"\noutput = "a_ibl"\nrotate = -inf', "--rotate must be a finite number"),
-    ('kind = "sdf"\ninputs = "a.obj"\noutput = "a.ktx2"\nbeta = inf', "beta must be a finite number"),
-], ids=["kind is a list", "rotate nan", "rotate -inf", "beta inf"])
-def test_manifest_values_of_the_wrong_type_or_not_finite_are_manifest_errors(tmp_path, bake, problem):
-    from envbake import build as eb
-
-    (tmp_path / "envbake.toml").write_text("[[bake]]\n" + bake + "\n")
-    with pytest.raises(eb.ManifestError, match=problem) as err:
-        eb.plan(tmp_path / "envbake.toml")
-    assert str(err.value).startswith(f"{tmp_path / 'envbake.toml'}:")
-
-
-LUT_BAKE = '[[bake]]\nkind = "lut"\noutput = "lut.ktx2"\nsize = 8\n'
-
-
-@pytest.mark.parametrize("state", ["[]", '{"version": 1, "outputs": []}', '{"version": 1, "outputs": {"lut.ktx2": 7}}'])
-def test_a_damaged_state_file_means_rebake(tmp_path, state):
-    """The state file is envbake's own record: whatever it holds, a build reads it as "nothing known"
-    (it crashed on a JSON list, or on outputs that are not a table)."""
-    from envbake import build as eb
-
-    (tmp_path / "envbake.toml").write_text(LUT_BAKE)
-    (tmp_path / eb.STATE_FILE).write_text(state)
-    result = eb.build(tmp_path / "envbake.toml", eb.BuildOptions(dry_run=True))
-    assert [job.status for job in result.jobs] == ["would-bake"]
-
-
-def test_a_state_file_cannot_make_a_rebake_delete_another_file_or_write_nan(tmp_path):
-    """A build deletes the outputs a job wrote last time and no longer writes; a state file listing
-    the manifest's input (or anything else) as such an output made the re-bake delete it. And the
-    entries of other outputs were written back as they were, NaN included."""
-    from envbake import build as eb
-
-    (tmp_path / "envbake.toml").write_text(LUT_BAKE)
-    (tmp_path / "keep.txt").write_text("not an output")
-    state = {"version": eb.STATE_VERSION, "outputs": {
-        "lut.ktx2": {"key": "0" * 64, "outputs": {"keep.txt": "0" * 64, "../keep.txt": "0" * 64}},
-        "other.ktx2": {"key": "0" * 64, "outputs": {"other.ktx2": "0" * 64}, "note": math.nan}}}
-    (tmp_path / eb.STATE_FILE).write_text(json.dumps(state))
-    result = eb.build(tmp_path / "envbake.toml", eb.BuildOptions(jobs=1))
-    assert [job.status for job in result.jobs] == ["baked"]
-    assert (tmp_path / "keep.txt").read_text() == "not an output" and (tmp_path / "lut.ktx2").is_file()
-    saved = json.loads((tmp_path / eb.STATE_FILE).read_text(), parse_constant=_no_constant)["outputs"]
-    assert saved["other.ktx2"] == {"key": "0" * 64, "outputs": {"other.ktx2": "0" * 64}}
-
-
-def test_an_input_that_is_a_device_fails_its_job_instead_of_hashing_forever(tmp_path):
-    (tmp_path / "envbake.toml").write_text('[[bake]]\nkind = "sdf"\ninputs = "/dev/zero"\noutput = "z.ktx2"\n')
-    code = ("import sys, envbake; r = envbake.build(sys.argv[1], envbake.BuildOptions(dry_run=True)); "
-            "print(r.jobs[0].status, r.jobs[0].error)")
-    proc = subprocess.run([sys.executable, "-c", code, str(tmp_path / "envbake.toml")], cwd=ROOT,
-                          capture_output=True, text=True, timeout=60)
-    assert proc.stdout.strip() == "failed /dev/zero: is not a regular file", proc.stderr
-
-
-@pytest.fixture(scope="module")
-def preview_bakes(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("preview-bakes")
-    _preview_seeds(tmp)
-    return tmp
-
-
-def _edit_json(path: Path, edit):
-    record = json.loads(path.read_text())
-    edit(record)
-    path.write_text(json.dumps(record))
-
-
-@pytest.mark.parametrize("target,sidecar,edit,problem", [
-    ("sky_ibl", "sky_ibl/manifest.json", lambda r: r["specular"].pop("file"), "specular.file must name a file"),
-    ("sky_ibl", "sky_ibl/manifest.json", lambda r: r["irradiance"].update(file="."), "irradiance.file must name a file"),
-    ("sky_ibl", "sky_ibl/manifest.json", lambda r: r["specular"].update(ndf=["ggx"]), "specular.ndf must be one of"),
-    ("sky_ibl", "sky_ibl/manifest.json", lambda r: r.update(rotate_degrees="90"), "rotate_degrees must be a finite"),
-    ("sky_ibl", "sky_ibl/manifest.json", lambda r: r["source"].update(path="gone.exr"), "names the source HDRI"),
-    ("tet.ktx2", "tet.ktx2.json", lambda r: r["origin"].pop(), "origin must be three numbers"),
-    ("tet.ktx2", "tet.ktx2.json", lambda r: r.update(kind=["sdf"]), "kind"),
-    ("tet.ktx2", "tet.ktx2.json", lambda r: r.update(voxel_size=1e39), "voxel_size must be a positive number"),
-    ("tet.ktx2", "tet.ktx2.json", lambda r: r["encoding"].update(bias=1e30), "has no surface"),
-    ("tet.raw", "tet.raw.json", lambda r: r["encoding"].update(bias=[]), "encoding must be a table"),
-    ("tet.raw", "tet.raw.json", lambda r: r.update(dims=[-8, -8, 8]), "dims must be three voxel counts"),
-    ("tet.raw", "tet.raw.json", lambda r: r.update(format=["r16f"]), "unknown raw format"),
-    ("tet.raw", "tet.raw.json", lambda r: r.update(format="r8"), "holds 1024 bytes"),
-    ("lut.ktx2", "lut.ktx2.json", lambda r: r.update(channels=None, axes=math.nan), "not valid JSON"),
-    ("lut.ktx2", "lut.ktx2.json", lambda r: r.update(channels=[1, 2]), "channels must be a list of two names"),
-], ids=["no specular file", "irradiance file .", "ndf a list", "rotate a string", "source missing", "origin of 2",
-        "kind a list", "voxel size beyond float32", "no surface", "bias a list", "negative dims", "format a list",
-        "raw size", "NaN in JSON", "channels numbers"])
-def test_preview_refuses_a_damaged_sidecar_naming_it(preview_bakes, tmp_path, target, sidecar, edit, problem):
-    """Each of these crashed (KeyError, TypeError, a broadcast or reshape error), wrote NaN into the
-    figures, or named no file ('volume: has no surface')."""
-    import envbake.preview as pv
-    from envbake.errors import InputError
-
-    bake = tmp_path / "bake"
-    shutil.copytree(preview_bakes, bake)
-    _edit_json(bake / sidecar, edit)
-    options = pv.PreviewOptions(**PREVIEW, lut=str(bake / "lut.ktx2"))
-    with pytest.raises(InputError, match=problem) as err:
-        pv.preview(bake / target, tmp_path / "p.png", options)
-    assert str(err.value).startswith(str(bake)) and "\n" not in str(err.value)
-    assert not (tmp_path / "p.png").exists()
-
-
-def test_preview_reads_an_exr_ibl_in_envbake_cube_layout(preview_bakes, tmp_path):
-    """An EXR cube's levels come as OpenEXR's N x 6N strips, the whole mip chain: the sheet read them
-    as (6, N, N) texels (out of bounds: NaN, then a crash). Now it reads the cube resampled into
-    envbake's layout, and only the roughness levels manifest.json lists (one more level would shift
-    every lod), so the EXR and KTX2 bakes of a smooth sky shade the spheres alike: they differ by
-    OpenEXR's corner-sampled resampling alone (measured 0.6 % on average, 3.3 % at most; with the
-    extra level 1.8 % and 13 %)."""
-    import envbake
-    import envbake.preview as pv
-
-    from .test_cubemap import write_image
-
-    v, u = np.meshgrid((np.arange(32) + 0.5) / 32, (np.arange(64) + 0.5) / 64, indexing="ij")
-    sun = 3 * np.exp(-((u - 0.5) ** 2 + (v - 0.3) ** 2) / 0.02)
-    write_image(tmp_path / "smooth.exr", np.stack([1 + sun, 1 + 0 * u, 1 + v], -1).astype(np.float32))
-    split = {}
-    for container in ("ktx2", "exr"):
-        folder = tmp_path / f"ibl_{container}"
-        envbake.prefilter(str(tmp_path / "smooth.exr"), str(folder),
-                          envbake.PrefilterOptions(face_size=16, container=container))
-        options = pv.PreviewOptions(**PREVIEW, lut=str(preview_bakes / "lut.ktx2"))
-        split[container] = pv.preview(folder, tmp_path / f"{container}.png", options).layers["metal_split"]
-    sphere = split["ktx2"][..., 3] >= 0
-    ktx2_rgb, exr_rgb = split["ktx2"][..., :3][sphere], split["exr"][..., :3][sphere]
-    difference = np.abs(exr_rgb - ktx2_rgb)
-    assert difference.mean() < 0.01 * ktx2_rgb.mean() and difference.max() < 0.06 * ktx2_rgb.max()

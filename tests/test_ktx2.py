@@ -21,6 +21,7 @@ import math
 import shutil
 import struct
 import subprocess
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -523,3 +524,71 @@ def test_write_in_pieces_gives_the_same_bytes(tmp_path, monkeypatch):
     assert tex.levels[0].shape not in encoded and len(encoded) == len(tex.levels) - 1  # held: not encoded
     assert path.read_bytes() == ktx2.encode(tex)
     assert [p.name for p in tmp_path.iterdir()] == ["sky.ktx2"]
+
+
+# -- defects the fuzzers (test_fuzz.py) found, each on a file made by hand, failing before its fix ----
+
+def _ktx2_header(**fields) -> bytearray:
+    """A valid 1x1 rgba16f KTX2 file (zstd), with header fields set by name."""
+    from envbake import ktx2
+    from envbake.texture import Texture
+
+    data = bytearray(ktx2.encode(Texture("2d", [np.zeros((1, 1, 4), np.float32)], "rgba16f"), zstd_level=3))
+    for name, value in fields.items():
+        struct.pack_into("<I", data, {"width": 20, "height": 24}[name], value)
+    return data
+
+
+def test_a_small_zstd_ktx2_claiming_gigabytes_fails_without_allocating_them(tmp_path):
+    """A 300-byte file: a 32768 x 32768 level (8 GiB uncompressed, as the level index says) whose
+    zstd frame has no content size. The old reader handed that length to zstd, which allocated it."""
+    import zstandard
+
+    from envbake import ktx2
+    from envbake.errors import InputError
+
+    data = _ktx2_header(width=1 << 15, height=1 << 15)
+    (offset, _, _) = struct.unpack_from("<3Q", data, 80)
+    frame = zstandard.ZstdCompressor(write_content_size=False).compress(bytes(64))
+    data = data[:offset] + frame
+    struct.pack_into("<3Q", data, 80, offset, len(frame), (1 << 30) * 8)
+    path = tmp_path / "bomb.ktx2"
+    path.write_bytes(bytes(data))
+    tracemalloc.start()
+    try:
+        with pytest.raises(InputError, match="level 0 inflates to 64 bytes"):
+            ktx2.read(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert len(data) < 400 and peak < 8 << 20
+
+
+def test_ktx2_zstd_and_zlib_levels_still_read(tmp_path):
+    """The inflate in pieces gives the texels back (zstd as written; zlib, scheme 3, made here)."""
+    import zlib
+
+    from envbake import ktx2
+
+    from .test_ktx2 import make_texture
+
+    tex = make_texture("rgba32f", "2d", seed=4)
+    for scheme in (2, 3):
+        data = bytearray(ktx2.encode(tex, zstd_level=3))
+        if scheme == 3:  # swap each zstd level for its zlib stream, rebuilding the level index
+            levels = [struct.unpack_from("<3Q", data, 80 + 24 * i) for i in range(len(tex.levels))]
+            end = min(offset for offset, _, _ in levels)
+            body, index = bytearray(data[:end]), []
+            for offset, length, raw_length in reversed(levels):  # smallest level first, as stored
+                stream = zlib.compress(zstandard.ZstdDecompressor().decompress(bytes(data[offset:offset + length])))
+                index.append((len(body), len(stream), raw_length))
+                body += stream
+            for i, entry in enumerate(reversed(index)):
+                struct.pack_into("<3Q", body, 80 + 24 * i, *entry)
+            struct.pack_into("<I", body, 44, 3)
+            data = body
+        (tmp_path / "z.ktx2").write_bytes(bytes(data))
+        got = ktx2.read(tmp_path / "z.ktx2")
+        assert got["supercompression"] == ("zstd" if scheme == 2 else "zlib")
+        for a, b in zip(got["levels"], tex.levels):
+            np.testing.assert_array_equal(a, b)

@@ -53,6 +53,36 @@ def _compile_kernels(args, cwd) -> None:
     assert code == 0, err
 
 
+def _kernel_cache_files() -> set[str] | None:
+    """The files of envbake's program cache and PoCL's kernel cache (without PoCL's temporaries,
+    which every run leaves): a run that compiles a program, or a kernel for a work-group size,
+    adds one. None without a PoCL cache to look at (another driver's compiles cannot be seen)."""
+    import os
+
+    from envbake import runtime
+
+    pocl = Path(os.environ.get("POCL_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "pocl", "kcache"))
+    if not pocl.is_dir():
+        return None
+    return {str(p) for folder in (runtime.cache_dir(), pocl) if folder.is_dir()
+            for p in folder.rglob("*") if p.is_file() and not p.name.startswith("tempfile_")}
+
+
+def run_compiled(args, cwd, address_limit: int = 0):
+    """run_child of `envbake args` with its kernels compiled (see _compile_kernels). One run serves
+    when it added nothing to the kernel caches (it compiled nothing: its kernels were cached, as
+    after any earlier run of them); otherwise it runs again, first unlimited if it failed, as the
+    compile may be what did not fit."""
+    before = _kernel_cache_files()
+    done = run_child(args, cwd, address_limit)
+    if done[0] == 0 and before is not None and _kernel_cache_files() == before:
+        return done
+    if done[0] != 0:
+        _compile_kernels(args, cwd)
+    return run_child(args, cwd, address_limit)
+
+
 # -- refusals under a real address-space limit ---------------------------------------------------
 
 def test_cubemap_over_rlimit_as_is_refused_in_one_line_and_the_size_it_names_bakes(tmp_path):
@@ -66,8 +96,7 @@ def test_cubemap_over_rlimit_as_is_refused_in_one_line_and_the_size_it_names_bak
     assert not list(tmp_path.iterdir()), "a refusal writes nothing"
     fit = int(match["fit"])
     assert 256 <= fit < 4096 and fit & (fit - 1) == 0
-    _compile_kernels(["cubemap", SUNSET, "--size", fit, "-o", "sky.ktx2", "-q"], tmp_path)
-    code, err, _ = run_child(["cubemap", SUNSET, "--size", fit, "-o", "sky.ktx2", "-q"], tmp_path, limit)
+    code, err, _ = run_compiled(["cubemap", SUNSET, "--size", fit, "-o", "sky.ktx2", "-q"], tmp_path, limit)
     assert code == 0, f"--size {fit} was named as fitting, yet: {err}"
     assert (tmp_path / "sky.ktx2").stat().st_size > 6 * fit * fit * 8
 
@@ -81,8 +110,7 @@ def test_lut_over_rlimit_as_is_refused_and_the_named_size_bakes(tmp_path):
     assert 1 < fit < 8192
     assert memory.lut_estimate(LutOptions(size=fit)).total <= limit - memory.ADDRESS_SLACK
     assert memory.lut_estimate(LutOptions(size=fit + 1)).total > limit - memory.ADDRESS_SLACK  # the largest
-    _compile_kernels(["lut", "--size", fit, "--samples", "2", "-o", "lut.ktx2", "-q"], tmp_path)
-    code, err, _ = run_child(["lut", "--size", fit, "--samples", "2", "-o", "lut.ktx2", "-q"], tmp_path, limit)
+    code, err, _ = run_compiled(["lut", "--size", fit, "--samples", "2", "-o", "lut.ktx2", "-q"], tmp_path, limit)
     assert code == 0, err
 
 
@@ -92,9 +120,8 @@ TOLERANCE = 0.25
 
 
 def _bake_peak(args, cwd) -> tuple[int, str, int]:
-    """run_child of a bake whose kernels are compiled already (see _compile_kernels)."""
-    _compile_kernels(args, cwd)
-    return run_child(args, cwd)
+    """run_child of a bake whose kernels are compiled already (see run_compiled)."""
+    return run_compiled(args, cwd)
 
 
 def _within(estimate: int, peak: int, what: str):

@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import re
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -245,3 +248,100 @@ def test_bad_input(bakes, tmp_path):
     run_cli("preview", bakes / "torus.ktx2", "--light", "0,-1,0", "-o", tmp_path / "s.png", check=2)
     run_cli("preview", bakes / "lut.ktx2", "-o", tmp_path / "lut.jpg", check=2)
     assert not (tmp_path / "s.png").exists() and not (tmp_path / "lut.jpg").exists()
+
+
+# -- defects the fuzzers (test_fuzz.py) found, each on a file made by hand, failing before its fix ----
+
+PREVIEW = dict(width=160, height=96, columns=6, samples=4)   # the smallest a LUT sheet takes
+
+
+def tiny_bakes(tmp: Path) -> None:
+    """Real outputs of tiny bakes in `tmp`: an IBL folder (sky_ibl), a LUT (lut.ktx2), an SDF volume
+    as KTX2 and as raw (tet.ktx2, tet.raw), each with its sidecar."""
+    import envbake
+
+    from .test_cubemap import write_image
+
+    rng = np.random.default_rng(0)
+    write_image(tmp / "sky.exr", rng.uniform(0, 2, (16, 32, 3)).astype(np.float32))
+    envbake.prefilter(str(tmp / "sky.exr"), str(tmp / "sky_ibl"), envbake.PrefilterOptions(face_size=8))
+    envbake.lut(str(tmp / "lut.ktx2"), envbake.LutOptions(size=16))
+    (tmp / "tet.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    envbake.sdf(str(tmp / "tet.obj"), str(tmp / "tet.ktx2"), envbake.SdfOptions(resolution=8, padding=1))
+    envbake.sdf(str(tmp / "tet.obj"), str(tmp / "tet.raw"), envbake.SdfOptions(resolution=8, padding=1, container="raw"))
+
+
+@pytest.fixture(scope="module")
+def preview_bakes(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("preview-bakes")
+    tiny_bakes(tmp)
+    return tmp
+
+
+def _edit_json(path: Path, edit):
+    record = json.loads(path.read_text())
+    edit(record)
+    path.write_text(json.dumps(record))
+
+
+@pytest.mark.parametrize("target,sidecar,edit,problem", [
+    ("sky_ibl", "sky_ibl/manifest.json", lambda r: r["specular"].pop("file"), "specular.file must name a file"),
+    ("sky_ibl", "sky_ibl/manifest.json", lambda r: r["irradiance"].update(file="."), "irradiance.file must name a file"),
+    ("sky_ibl", "sky_ibl/manifest.json", lambda r: r["specular"].update(ndf=["ggx"]), "specular.ndf must be one of"),
+    ("sky_ibl", "sky_ibl/manifest.json", lambda r: r.update(rotate_degrees="90"), "rotate_degrees must be a finite"),
+    ("sky_ibl", "sky_ibl/manifest.json", lambda r: r["source"].update(path="gone.exr"), "names the source HDRI"),
+    ("tet.ktx2", "tet.ktx2.json", lambda r: r["origin"].pop(), "origin must be three numbers"),
+    ("tet.ktx2", "tet.ktx2.json", lambda r: r.update(kind=["sdf"]), "kind"),
+    ("tet.ktx2", "tet.ktx2.json", lambda r: r.update(voxel_size=1e39), "voxel_size must be a positive number"),
+    ("tet.ktx2", "tet.ktx2.json", lambda r: r["encoding"].update(bias=1e30), "has no surface"),
+    ("tet.raw", "tet.raw.json", lambda r: r["encoding"].update(bias=[]), "encoding must be a table"),
+    ("tet.raw", "tet.raw.json", lambda r: r.update(dims=[-8, -8, 8]), "dims must be three voxel counts"),
+    ("tet.raw", "tet.raw.json", lambda r: r.update(format=["r16f"]), "unknown raw format"),
+    ("tet.raw", "tet.raw.json", lambda r: r.update(format="r8"), "holds 1024 bytes"),
+    ("lut.ktx2", "lut.ktx2.json", lambda r: r.update(channels=None, axes=math.nan), "not valid JSON"),
+    ("lut.ktx2", "lut.ktx2.json", lambda r: r.update(channels=[1, 2]), "channels must be a list of two names"),
+], ids=["no specular file", "irradiance file .", "ndf a list", "rotate a string", "source missing", "origin of 2",
+        "kind a list", "voxel size beyond float32", "no surface", "bias a list", "negative dims", "format a list",
+        "raw size", "NaN in JSON", "channels numbers"])
+def test_preview_refuses_a_damaged_sidecar_naming_it(preview_bakes, tmp_path, target, sidecar, edit, problem):
+    """Each of these crashed (KeyError, TypeError, a broadcast or reshape error), wrote NaN into the
+    figures, or named no file ('volume: has no surface')."""
+    import envbake.preview as pv
+    from envbake.errors import InputError
+
+    bake = tmp_path / "bake"
+    shutil.copytree(preview_bakes, bake)
+    _edit_json(bake / sidecar, edit)
+    options = pv.PreviewOptions(**PREVIEW, lut=str(bake / "lut.ktx2"))
+    with pytest.raises(InputError, match=problem) as err:
+        pv.preview(bake / target, tmp_path / "p.png", options)
+    assert str(err.value).startswith(str(bake)) and "\n" not in str(err.value)
+    assert not (tmp_path / "p.png").exists()
+
+
+def test_preview_reads_an_exr_ibl_in_envbake_cube_layout(preview_bakes, tmp_path):
+    """An EXR cube's levels come as OpenEXR's N x 6N strips, the whole mip chain: the sheet read them
+    as (6, N, N) texels (out of bounds: NaN, then a crash). Now it reads the cube resampled into
+    envbake's layout, and only the roughness levels manifest.json lists (one more level would shift
+    every lod), so the EXR and KTX2 bakes of a smooth sky shade the spheres alike: they differ by
+    OpenEXR's corner-sampled resampling alone (measured 0.6 % on average, 3.3 % at most; with the
+    extra level 1.8 % and 13 %)."""
+    import envbake
+    import envbake.preview as pv
+
+    from .test_cubemap import write_image
+
+    v, u = np.meshgrid((np.arange(32) + 0.5) / 32, (np.arange(64) + 0.5) / 64, indexing="ij")
+    sun = 3 * np.exp(-((u - 0.5) ** 2 + (v - 0.3) ** 2) / 0.02)
+    write_image(tmp_path / "smooth.exr", np.stack([1 + sun, 1 + 0 * u, 1 + v], -1).astype(np.float32))
+    split = {}
+    for container in ("ktx2", "exr"):
+        folder = tmp_path / f"ibl_{container}"
+        envbake.prefilter(str(tmp_path / "smooth.exr"), str(folder),
+                          envbake.PrefilterOptions(face_size=16, container=container))
+        options = pv.PreviewOptions(**PREVIEW, lut=str(preview_bakes / "lut.ktx2"))
+        split[container] = pv.preview(folder, tmp_path / f"{container}.png", options).layers["metal_split"]
+    sphere = split["ktx2"][..., 3] >= 0
+    ktx2_rgb, exr_rgb = split["ktx2"][..., :3][sphere], split["exr"][..., :3][sphere]
+    difference = np.abs(exr_rgb - ktx2_rgb)
+    assert difference.mean() < 0.01 * ktx2_rgb.mean() and difference.max() < 0.06 * ktx2_rgb.max()
