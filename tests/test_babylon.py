@@ -65,6 +65,7 @@ def babylon_irradiance(poly: dict, n: np.ndarray) -> np.ndarray:
     return sum(kk * hh * b for kk, hh, b in zip(k, h, basis))
 
 
+@pytest.mark.slow
 def test_env_layout_levels_and_frame(tmp_path):
     """Magic, manifest (version 2, width, png, lodGenerationScale 0.8), 6 PNGs per level 32 -> 1, and
     level 0 shows the direction-coded HDRI in Babylon's frame (8-bit RGBD)."""
@@ -86,6 +87,7 @@ def sunset_chain():
     return cubemap.bake(hdri.read_hdri(HDRI_DIR / "sunset.exr"), 32, mips=True)
 
 
+@pytest.mark.slow
 def test_env_levels_and_irradiance_match_brute_force(tmp_path, sunset_chain):
     """Level k at Babylon direction c is the brute-force GGX sum at envbake's frame·c with α = 2^(k/0.8)/32;
     Babylon's evaluation of the irradiance polynomial is the brute-force E/π within 3 % (mean)."""
@@ -140,6 +142,7 @@ def angle_degrees(a, b):
     return np.degrees(np.arccos(np.clip((a * b).sum(-1), -1, 1)))
 
 
+@pytest.mark.browser
 def test_babylon_loads_the_env_and_a_mirror_sphere_and_skybox_show_the_hdri_unmirrored(tmp_path):
     """Babylon's .env loader (CubeTexture.CreateFromPrefilteredData) with the direction-coded HDRI (1 + d):
     a mirror sphere (metal, roughness 0) shows 1 + the mirror direction, the skybox behind it 1 + the ray
@@ -182,6 +185,7 @@ def sphere_figures(test: np.ndarray, reference: np.ndarray, mask: np.ndarray) ->
     return float(mean), float(mean / mean_ref - 1), float(np.abs(y - y_ref)[mask].sum() / y_ref[mask].sum())
 
 
+@pytest.mark.browser
 def test_babylon_spheres_match_the_reference_and_beat_babylons_own_prefiltering(tmp_path, courtyard_hdr):
     """Metal and dielectric spheres over roughness 0 … 1, PBRMaterial lit by envbake's .env (128²) and by
     Babylon's own prefiltering of the same .hdr (HDRCubeTexture, 128², prefilterOnLoad), against envbake's

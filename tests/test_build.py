@@ -136,6 +136,7 @@ def test_bad_manifest_exits_2_and_keep_going_fails_only_that_bake(tmp_path):
 # Incremental
 
 
+@pytest.mark.slow
 def test_second_run_bakes_nothing_and_changes_rebake_only_their_jobs(tmp_path):
     manifest = _project(tmp_path, CUBEMAP_BAKE + '[[bake]]\nkind = "cubemap"\ninputs = "hdri/a.exr"\n'
                                                  'output = "out/{stem}_small.ktx2"\nface_size = 8\n')
@@ -174,6 +175,7 @@ def test_second_run_bakes_nothing_and_changes_rebake_only_their_jobs(tmp_path):
 # Byte-identical to the single commands
 
 
+@pytest.mark.slow
 def test_outputs_are_byte_identical_to_the_single_commands(tmp_path):
     (tmp_path / "meshes").mkdir()
     (tmp_path / "meshes" / "box.obj").write_text(CUBE_OBJ)
@@ -230,6 +232,7 @@ multiscatter = true
 # Failures
 
 
+@pytest.mark.slow
 def test_keep_going_fails_each_bad_bake_with_a_clear_message(tmp_path):
     _project(tmp_path, """[[bake]]
 kind = "cubemap"
@@ -308,6 +311,7 @@ def _wait_for(path: Path, proc, timeout=60.0) -> int:
     return int(path.read_text())
 
 
+@pytest.mark.slow
 def test_sigkill_of_a_worker_leaves_no_partial_file_and_the_next_run_completes(tmp_path):
     _project(tmp_path, CUBEMAP_BAKE)
     pause = tmp_path / "pause"
@@ -334,6 +338,7 @@ def test_sigkill_of_a_worker_leaves_no_partial_file_and_the_next_run_completes(t
     assert _tree(tmp_path / "out") == _tree(ref / "out")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_interrupting_the_build_keeps_finished_outputs_and_the_next_run_resumes(tmp_path, signum):
     _project(tmp_path, CUBEMAP_BAKE, hdris=("a", "b", "c"))
@@ -369,6 +374,7 @@ def _check_cache(cache: Path, keys: set[str]):
     assert [p for p in cache.iterdir() if p.name.startswith(".tmp")] == []
 
 
+@pytest.mark.slow
 def test_two_concurrent_builds_share_one_cache(tmp_path):
     cache = tmp_path / "cache"
     manifest = CUBEMAP_BAKE + '[[bake]]\nkind = "cubemap"\ninputs = "hdri/*.exr"\noutput = "out/{stem}.dds"\n' \
@@ -407,6 +413,7 @@ def test_two_concurrent_builds_share_one_cache(tmp_path):
     _no_partial_files(tmp_path)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rel", ["../escaped.txt", "b.dds", "sub/../../escaped.txt"])
 def test_a_cache_entry_naming_a_file_its_job_does_not_write_is_never_copied(tmp_path, rel):
     # A shared cache is written by other machines: an entry listing ../x, or another job's output,
@@ -457,6 +464,7 @@ def test_default_jobs_suit_the_device(tmp_path):
 # The Python API
 
 
+@pytest.mark.slow
 def test_a_build_that_bakes_nothing_loads_neither_numpy_nor_opencl(tmp_path):
     """Most pipeline runs bake nothing: reading the manifest, hashing and copying must not pay for
     numpy and pyopencl (0.2 s, most of such a run)."""

@@ -171,6 +171,10 @@ def test_build_is_byte_identical_across_runs():
         assert getattr(a, field).tobytes() == getattr(b, field).tobytes(), field
 
 
+_EXACT: dict = {}   # (mesh, grid) -> brute-force distances at the voxel centres, shared by the signs
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name, sign", [("clustered", "winding"), ("clustered", "parity"), ("cad-part", "winding")])
 def test_sdf_through_the_device_bvh_is_exact(name, sign):
     vertices, faces = CASES[name]
@@ -183,7 +187,10 @@ def test_sdf_through_the_device_bvh_is_exact(name, sign):
     k, j, i = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
     points = grid.centres(np.stack([i, j, k], axis=-1)).reshape(-1, 3)
     tris = mesh.vertices[mesh.faces]
-    exact = ref.distance(points, tris)
+    key = (name, points.tobytes())
+    if key not in _EXACT:
+        _EXACT[key] = ref.distance(points, tris)
+    exact = _EXACT[key]
     diag = float(np.linalg.norm(np.subtract(grid.bounds_max, grid.bounds_min)))
     assert np.abs(np.abs(volume.reshape(-1)) - exact).max() <= 1e-5 * diag
     if name == "cad-part":  # watertight: the sign is the exact winding number's wherever it is clear

@@ -90,6 +90,7 @@ def test_quiet_pipeline_use_prints_nothing(tmp_path):
     assert proc.stdout == "" and proc.stderr == ""
 
 
+@pytest.mark.slow
 def test_info_text_and_json(tmp_path):
     src = write_image(tmp_path / "d.exr", direction_coded(64))
     for ext in (".ktx2", ".dds", ".exr"):

@@ -115,6 +115,7 @@ def _entries(cache: Path) -> list[Path]:
     return sorted(p for p in cache.glob("??/*") if p.is_dir())
 
 
+@pytest.mark.cluster
 def test_outputs_match_a_local_build_then_skip_then_copy_from_a_warm_cache(tmp_path, sources, client, reference):
     manifest = _project(tmp_path / "p", sources)
     cache = tmp_path / "cache"
@@ -137,6 +138,7 @@ def test_outputs_match_a_local_build_then_skip_then_copy_from_a_warm_cache(tmp_p
     assert _tree(tmp_path / "p" / "out") == reference
 
 
+@pytest.mark.cluster
 def test_the_cli_with_local_n_needs_no_cache_and_reports_workers_in_json(tmp_path, sources, reference):
     _project(tmp_path, sources)
     proc = run_cli("build", "--json", "--scheduler", "local:2", cwd=tmp_path, check=0)
@@ -150,6 +152,7 @@ def test_the_cli_with_local_n_needs_no_cache_and_reports_workers_in_json(tmp_pat
         == {"skipped": BAKES}
 
 
+@pytest.mark.cluster
 def test_a_killed_worker_loses_nothing_and_nothing_is_placed_twice(tmp_path, sources, client, reference, monkeypatch):
     manifest = _project(tmp_path / "p", sources)
     cache, pause = tmp_path / "cache", tmp_path / "pause"
@@ -209,6 +212,7 @@ def test_a_killed_worker_loses_nothing_and_nothing_is_placed_twice(tmp_path, sou
     client.wait_for_workers(2, timeout=60)  # the nanny restarted the killed one: later tests have two
 
 
+@pytest.mark.cluster
 def test_a_corrupt_mesh_fails_once_with_its_message_and_keep_going_finishes_the_rest(tmp_path, sources, client,
                                                                                     reference):
     manifest = _project(tmp_path / "p", sources)
@@ -230,6 +234,7 @@ def test_a_corrupt_mesh_fails_once_with_its_message_and_keep_going_finishes_the_
     assert proc.stdout.splitlines()[-1] == f"{BAKES - 1} skipped, 1 failed"
 
 
+@pytest.mark.cluster
 def test_a_bakes_warnings_reach_the_client_as_a_local_builds_do(tmp_path, sources, client):
     """A mesh with one face missing bakes with a warning (not watertight): the cluster's --json
     reports it for that bake, word for word as a local build does."""
@@ -246,6 +251,7 @@ def test_a_bakes_warnings_reach_the_client_as_a_local_builds_do(tmp_path, source
     assert {job.output: job.warnings for job in result.jobs} == expected
 
 
+@pytest.mark.cluster
 def test_keys_record_the_workers_device_not_the_clients(tmp_path, sources, client, monkeypatch):
     lut = '[[bake]]\nkind = "lut"\noutput = "lut.ktx2"\nsize = 8\nsamples = 2\n'
     manifest = _project(tmp_path / "local", sources, lut)
@@ -268,6 +274,7 @@ def test_keys_record_the_workers_device_not_the_clients(tmp_path, sources, clien
     assert not (tmp_path / "cache2").exists()
 
 
+@pytest.mark.slow
 def test_scheduler_errors_are_one_line(tmp_path, sources):
     _project(tmp_path, sources)
     proc = run_cli("build", "--scheduler", "tcp://127.0.0.1:1", cwd=tmp_path, check=2)
@@ -281,6 +288,7 @@ def test_scheduler_errors_are_one_line(tmp_path, sources):
     assert "--jobs" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_without_distributed_the_scheduler_is_a_one_line_error_naming_the_extra(tmp_path, sources):
     _project(tmp_path, sources)
     code = ("import sys; sys.modules['distributed'] = None; sys.argv = ['envbake', *sys.argv[1:]]; "
@@ -297,6 +305,7 @@ def test_without_distributed_the_scheduler_is_a_one_line_error_naming_the_extra(
     assert proc.returncode == 0, proc.stderr
 
 
+@pytest.mark.cluster
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_interrupting_the_client_cancels_the_rest_and_leaves_outputs_complete_or_absent(tmp_path, sources, signum):
     _project(tmp_path, sources, MANIFEST.split("[[bake]]\nkind = \"prefilter\"")[0])  # the four cubemaps

@@ -50,6 +50,7 @@ def test_texel_solid_angles_cover_the_sphere():
     assert omega[128, 128] / omega[0, 0] == pytest.approx(3 ** 1.5, rel=0.02)
 
 
+@pytest.mark.slow
 def test_kernel_twin_agrees(tmp_path):
     """kernels/common.h's face_dir / dir_to_face / equirect mapping give what envbake.cube gives."""
     import pyopencl as cl

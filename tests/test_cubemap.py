@@ -135,6 +135,7 @@ def _accuracy(env, n=256, samples=20000, seed=1):
     return float(np.median(err)), float(np.percentile(err, 99))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", REAL_HDRIS)
 def test_accuracy_against_footprint_reference(name):
     """Issue 2's bar at 256² faces from 1024 × 512: median ≤ 0.5 %, 99th percentile ≤ 2 %."""
@@ -142,6 +143,7 @@ def test_accuracy_against_footprint_reference(name):
     assert median <= 0.005 and p99 <= 0.02, (median, p99)
 
 
+@pytest.mark.slow
 def test_accuracy_with_large_footprints():
     """A 2048 x 1024 source (forest.exr, pixels doubled: hard edges kept) at 256² faces: each texel
     spans 2.5 source pixels, so k follows the large-footprint rule (7 x 7, not 4 x 5 x 5 at 512²);
@@ -201,6 +203,7 @@ def _textured_sky(w: int, seed: int = 4) -> np.ndarray:
 
 
 # 256 wide: 1.3 pixels a texel, so the side faces take the strips; 512: 2.5, all lookups
+@pytest.mark.slow
 @pytest.mark.parametrize("width", [256, 512])
 @pytest.mark.parametrize("rotate", [0.0, 37.0])
 def test_float8_kernel_and_the_scalar_kernel_meet_the_bar(rotate, width):

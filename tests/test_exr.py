@@ -499,6 +499,7 @@ def source_hdri(name: str, tmp_path):
 # The issue's bar, 3 % median. Measured at 64^2 faces: sunset 0.33 % (against exrenvmap's cube) and
 # 1.2 % (round trip), synthetic 0.05 % and 0.05 %; with z negated (the old mapping) 41 % / 28 % and
 # 20 % / 17 %, and the identity or the other quarter turn 17-45 %.
+@pytest.mark.slow
 @needs_exrenvmap
 @pytest.mark.parametrize("name", ["sunset", "synthetic"])
 def test_cube_exr_agrees_with_exrenvmap_both_ways(tmp_path, name):
@@ -551,6 +552,7 @@ def _set_data_window(data: bytes, x_max: int, y_max: int) -> bytes:
     return data[:at] + x_max.to_bytes(4, "little") + y_max.to_bytes(4, "little") + data[at + 8:]
 
 
+@pytest.mark.slow
 def test_fuzzed_cube_exr_is_refused_or_read(tmp_path):
     """Mutations of small valid cube EXRs (fixed seed): each one read by exr.read (envbake info) and
     hdri.read_hdri (cubemap, prefilter) either raises InputError, one line naming the file, or gives

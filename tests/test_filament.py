@@ -9,6 +9,7 @@ import base64
 import json
 
 import numpy as np
+import pytest
 
 from envbake import cube
 from envbake.ktx2 import read_ktx1
@@ -44,6 +45,7 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(rank(a), rank(b))[0, 1])
 
 
+@pytest.mark.browser
 def test_filament_loads_the_preset_and_its_skybox_shows_the_hdri_unmirrored(tmp_path):
     """Filament's skybox along ±X, ±Y, ±Z shows what envbake's equirect shows toward cmgen's frame of
     each pixel's direction N, (N.z, N.y, -N.x): each colour channel ranks the pixels as the coded
@@ -188,6 +190,7 @@ def luminance(rgb: np.ndarray) -> np.ndarray:
     return rgb[..., :3].astype(np.float64) @ LUMINANCE.astype(np.float64)
 
 
+@pytest.mark.browser
 def test_filament_spheres_match_envbakes_reference(tmp_path):
     """Inside Filament (gltfio glTF spheres, IBL and skybox from the preset's files, linear RGBA16F output):
     - orientation: a mirror sphere in the direction-coded HDRI shows 1 + R (R the reflected view ray in

@@ -112,6 +112,7 @@ def _gl_faces_from_ktx2(path) -> list:
     return containers.read(path)["levels"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["sunset", "synthetic"])
 def test_exrenvmap_cube_is_the_environment_of_its_latlong_source(tmp_path, name):
     """`exrenvmap -li -c` of an equirect, read by envbake (OpenEXR's envmap = cube attribute), bakes
@@ -148,6 +149,7 @@ def test_exrenvmap_cube_is_the_environment_of_its_latlong_source(tmp_path, name)
         assert err < bar, f"level {level}: median luminance error {err:.2%}"
 
 
+@pytest.mark.slow
 def test_exrenvmap_cube_prefilters_as_its_latlong_source(tmp_path):
     """`envbake prefilter` of the exrenvmap cube: the same specular levels, irradiance and SH9 as
     of the equirect (bars as above; measured: specular levels ≤ 0.4 %, irradiance 0.16 %, SH9 within

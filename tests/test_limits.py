@@ -61,6 +61,7 @@ def test_a_file_size_limit_is_one_line_and_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []  # out/ was made by the command: gone too
 
 
+@pytest.mark.slow
 def test_a_failure_after_the_first_file_takes_back_the_files_and_the_folder(tmp_path):
     # prefilter --size 16: specular.ktx2 (16 kB) is in place before irradiance.ktx2 (49 kB) fails
     proc = _run_limited(30_000, "prefilter", SAMPLE_HDRI, "--size", 16, "-o", "ibl", cwd=tmp_path)
@@ -95,6 +96,7 @@ def small_disk(tmp_path):
         subprocess.run(["umount", "-l", str(disk)], check=False)
 
 
+@pytest.mark.slow
 def test_an_uncompressed_output_larger_than_the_free_space_is_refused_before_writing(small_disk):
     # a 256² rgba16f cube with mips: 4.2 MB on a 2 MB disk
     proc = run_cli("cubemap", SAMPLE_HDRI, "--size", 256, "-o", small_disk / "sky.ktx2")
@@ -106,6 +108,7 @@ def test_an_uncompressed_output_larger_than_the_free_space_is_refused_before_wri
     assert list(small_disk.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_a_nearly_full_disk_is_one_line_and_leaves_nothing(small_disk):
     filler = small_disk / "filler"
     with contextlib.suppress(OSError), open(filler, "wb") as f:  # fill it, then give 8 kB back
@@ -153,6 +156,7 @@ def test_a_folder_no_one_may_write_to_is_one_line_and_leaves_nothing(tmp_path):
         subprocess.run(["chattr", "-i", str(locked)], check=False)
 
 
+@pytest.mark.slow
 def test_a_path_through_a_file_is_one_line_and_leaves_nothing(tmp_path):
     (tmp_path / "notes").write_text("a file")
     proc = run_cli("cubemap", SAMPLE_HDRI, "--size", 8, "-o", "notes/deeper/sky.ktx2", cwd=tmp_path)
@@ -291,6 +295,7 @@ CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case, signum", [("reading", signal.SIGINT), ("device", signal.SIGTERM),
                                           ("encoding an EXR", signal.SIGINT), ("streaming a KTX2", signal.SIGTERM)])
 def test_a_signal_stops_a_bake_at_once_and_leaves_nothing(tmp_path, big_hdri, case, signum):
@@ -311,6 +316,7 @@ output = "out/{stem}_ibl"
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_stops_a_build_and_its_workers_at_once(tmp_path, big_hdri, signum):
     (tmp_path / "hdri").mkdir()

@@ -101,6 +101,7 @@ def test_cubemap_over_rlimit_as_is_refused_in_one_line_and_the_size_it_names_bak
     assert (tmp_path / "sky.ktx2").stat().st_size > 6 * fit * fit * 8
 
 
+@pytest.mark.slow
 def test_lut_over_rlimit_as_is_refused_and_the_named_size_bakes(tmp_path):
     limit = 1100 * memory.MiB
     code, err, _ = run_child(["lut", "--size", "8192", "--samples", "2", "-o", "lut.ktx2"], tmp_path, limit)
@@ -147,12 +148,14 @@ def test_prefilter_estimate_within_25_percent_of_the_measured_peak(tmp_path):
             "prefilter 256")
 
 
+@pytest.mark.slow
 def test_lut_estimate_within_25_percent_of_the_measured_peak(tmp_path):
     code, err, peak = _bake_peak(["lut", "--size", "2048", "-o", "lut.ktx2", "-q"], tmp_path)
     assert code == 0, err
     _within(memory.lut_estimate(LutOptions(size=2048)).total, peak, "lut 2048")
 
 
+@pytest.mark.slow
 def test_sdf_estimate_within_25_percent_of_the_measured_peak(tmp_path):
     code, err, peak = _bake_peak(["sdf", TORUS, "--resolution", "256", "-o", "t.ktx2", "-q"], tmp_path)
     assert code == 0, err
@@ -182,6 +185,7 @@ def test_a_bad_max_memory_is_a_usage_error_in_one_line(tmp_path, args, env):
     assert not (tmp_path / "lut.ktx2").exists()
 
 
+@pytest.mark.slow
 def test_max_memory_refuses_and_names_the_largest_size_under_it(tmp_path):
     done = subprocess.run([*ENVBAKE, "lut", "--size", "4096", "--max-memory", "300M", "-o", "lut.ktx2"],
                           cwd=tmp_path, capture_output=True, text=True)
@@ -210,6 +214,7 @@ def test_max_memory_from_the_environment_and_the_api(tmp_path, monkeypatch):
 
 # -- build -j ------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_build_runs_fewer_at_once_when_the_estimates_do_not_fit(tmp_path):
     (tmp_path / "envbake.toml").write_text('[[bake]]\nkind = "lut"\noutput = "a.ktx2"\nsize = 256\n\n'
                                            '[[bake]]\nkind = "lut"\noutput = "b.ktx2"\nsize = 256\nndf = "beckmann"\n')

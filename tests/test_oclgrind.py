@@ -268,6 +268,7 @@ def _assert_close(got: np.ndarray, want: np.ndarray, what: str, atol_8bit: bool)
                            f"worst {np.abs(got - want).max():.3g}")
 
 
+@pytest.mark.oclgrind
 @pytest.mark.parametrize("c", CASES, ids=lambda c: c.name)
 def test_kernels_clean_on_oclgrind(c, inputs, oclgrind_env, unoptimised_programs, tmp_path):
     runs = ["oclgrind", "uninitialized"] if c.uninitialized else ["oclgrind"]
@@ -297,6 +298,7 @@ def test_kernels_clean_on_oclgrind(c, inputs, oclgrind_env, unoptimised_programs
                 _assert_close(g, w, f"{c.name} ({run}): {name} [{k}]", atol_8bit=name.endswith(".png"))
 
 
+@pytest.mark.oclgrind
 def test_default_device_is_hardware_with_oclgrind_registered(oclgrind_env):
     """Oclgrind reports itself as a GPU: the default (`*` in `envbake devices`) and `--device gpu`
     still take real hardware (PoCL's CPU device here); the simulator only by name."""

@@ -35,6 +35,7 @@ def sky(tmp_path):
 
 # -- an output never destroys an input --------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["same", "symlink", "hardlink", "symlinked-folder", "dotted"])
 def test_cubemap_refuses_to_write_over_its_input(tmp_path, sky, how):
     before = sky.read_bytes()
@@ -53,6 +54,7 @@ def test_cubemap_refuses_to_write_over_its_input(tmp_path, sky, how):
     assert [p.name for p in tmp_path.iterdir() if ".tmp" in p.name] == []
 
 
+@pytest.mark.slow
 def test_sidecar_and_folder_outputs_are_checked_too(tmp_path, sky):
     # sdf: the sidecar (OUT.json) is an output; here it is a symlink to the mesh
     mesh = tmp_path / "torus.obj"
@@ -140,6 +142,7 @@ def _command(kind, tmp_path, out, sky):
     return ["preview", lut, "-o", out, "--size", "160x80"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", sorted(WRITES))
 def test_every_command_and_extension(tmp_path, sky, kind):
     for ext in EXTENSIONS:
@@ -172,6 +175,7 @@ def test_a_container_that_disagrees_with_the_extension_is_refused(tmp_path, sky,
 
 # -- messages ---------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_cleaning_warning_names_only_what_happened(tmp_path):
     img = direction_coded(32)
     img[0, :5, 0] = -1.0
@@ -190,6 +194,7 @@ def test_two_channel_image_is_not_called_single_channel(tmp_path):
     assert "has 2 channels" in line and "two-channel" in line and "single" not in line
 
 
+@pytest.mark.slow
 def test_preview_does_not_repeat_the_sources_cleaning_warning(tmp_path):
     img = direction_coded(64) + 0.5
     img[3, 3, 2] = -2.0
@@ -201,6 +206,7 @@ def test_preview_does_not_repeat_the_sources_cleaning_warning(tmp_path):
     assert "replaced" not in proc.stderr, proc.stderr
 
 
+@pytest.mark.slow
 def test_build_prints_a_failed_bakes_error_on_stderr(tmp_path):
     (tmp_path / "hdri").mkdir()
     (tmp_path / "hdri" / "bad.exr").write_bytes(b"\x76\x2f\x31\x01" + bytes(300))
@@ -211,6 +217,7 @@ def test_build_prints_a_failed_bakes_error_on_stderr(tmp_path):
         assert "envbake: error: hdri/bad.exr: not a readable image" in proc.stderr, (args, proc.stderr)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("resolution", ["100000", "10000000"])
 def test_sdf_refuses_a_grid_too_large_before_reporting_the_mesh(tmp_path, resolution):
     out = tmp_path / "s.ktx2"

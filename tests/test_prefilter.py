@@ -68,6 +68,7 @@ def check_levels(chain, levels, ndf, count, ks=None):
     return figures
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("ndf", ["ggx", "beckmann"])
 def test_specular_matches_brute_force(chain, ndf):
     count = int(math.log2(SOURCE_SIZE))
@@ -77,6 +78,7 @@ def test_specular_matches_brute_force(chain, ndf):
     check_levels(chain, levels, ndf, count)
 
 
+@pytest.mark.slow
 def test_high_contrast_hdri_matches_brute_force():
     """courtyard.exr (a sky of ~20 over dark walls): the noise-free default meets the bars where FIS does not."""
     chain = cubemap.bake(hdri.read_hdri(HDRI_DIR / "courtyard.exr"), SOURCE_SIZE)
@@ -84,6 +86,7 @@ def test_high_contrast_hdri_matches_brute_force():
     check_levels(chain, pf.bake_specular(chain, "ggx", count), "ggx", count, ks=(1, 2, 3))
 
 
+@pytest.mark.slow
 def test_bright_sun_no_fireflies(bright_chain):
     """A 3.4e4 sun: the bars still hold on every level (its excess is summed exactly, not sampled)."""
     chain = bright_chain
@@ -92,6 +95,7 @@ def test_bright_sun_no_fireflies(bright_chain):
     check_levels(chain, pf.bake_specular(chain, "ggx", count, pf.PREFILTER_DEFAULTS.samples), "ggx", count)
 
 
+@pytest.mark.slow
 def test_fis_needs_the_sun_list(bright_chain):
     """With a 3.4e4 sun, FIS (method="fis") meets the bars only because the sun's excess is summed exactly."""
     chain = bright_chain
@@ -138,6 +142,7 @@ def low_sun(elevation: float, azimuth: float, peak: float = 1e5, width: int = 51
     return hdri.Environment(f"low_sun_{elevation}.exr", "", width, h, "equirect", equirect=img)
 
 
+@pytest.mark.slow
 def test_irradiance_matches_brute_force(chain, bright_chain):
     for chain in (chain, bright_chain):
         irr = pf.bake_irradiance(chain)
@@ -161,6 +166,7 @@ def test_irradiance_low_sun(elevation):
 HDRIS = [HDRI_DIR / f"{name}.exr" for name in REAL_HDRIS]  # sample_hdris/sunset.exr is the same file as tests/data's
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", HDRIS, ids=lambda p: p.stem)
 def test_irradiance_real_hdris(path):
     """The real HDRIs (tests/data/hdri, and the committed sunset.exr) at the default 256² source: the old
@@ -210,6 +216,7 @@ def test_edges_are_seamless(chain):
         assert edge <= 2 * interior, f"level {k}: edge jump {edge:.4f} vs interior {interior:.4f}"
 
 
+@pytest.mark.slow
 def test_fis_kernel_is_the_numpy_estimator(sunset, monkeypatch):
     """The FIS kernel computes exactly the estimator written out in numpy (same samples, same mips)."""
     chain = cubemap.bake(sunset, 32)
@@ -275,6 +282,7 @@ def test_reference_mirror_limit():
 # -- the command --------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_cli_writes_the_set(sunset, tmp_path):
     out = tmp_path / "ibl"
     run_cli("prefilter", sunset.path, "-o", out, "--size", "32", "--skybox", "--quiet", check=0)
@@ -300,6 +308,7 @@ def test_cli_writes_the_set(sunset, tmp_path):
         np.testing.assert_allclose(got, want, rtol=2e-3, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_cli_is_deterministic(sunset, tmp_path):
     for name in ("a", "b"):
         run_cli("prefilter", sunset.path, "-o", tmp_path / name, "--size", "16", "--ndf", "beckmann",
@@ -308,6 +317,7 @@ def test_cli_is_deterministic(sunset, tmp_path):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
 
 
+@pytest.mark.slow
 def test_cli_no_irradiance_and_default_folder(sunset, tmp_path):
     run_cli("prefilter", sunset.path, "--size", "8", "--no-irradiance", "--container", "exr", "-q",
             cwd=tmp_path, check=0)
@@ -316,6 +326,7 @@ def test_cli_no_irradiance_and_default_folder(sunset, tmp_path):
     assert "irradiance" not in json.loads((out / "manifest.json").read_text())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, message", [
     (["--size", "12"], "power of two"),
     (["--size", "4"], "power of two"),
@@ -329,6 +340,7 @@ def test_cli_bad_options_exit_2(sunset, tmp_path, args, message):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_cli_bad_input_exit_1(tmp_path):
     bad = tmp_path / "bad.exr"
     bad.write_bytes(b"not an image at all")

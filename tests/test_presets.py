@@ -54,6 +54,7 @@ def test_reframe_moves_texels_to_the_engine_direction():
     np.testing.assert_allclose(reframe(coded, FILAMENT.matrix())[..., :3], FILAMENT_FRAME(dirs), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_filament_files_as_cmgen_writes_them(tmp_path):
     """<stem>_ibl.ktx and <stem>_skybox.ktx: cmgen's header words, the 'sh' key, 32 -> 16, the same bytes
     twice; the texels show the direction-coded HDRI in Filament's frame."""

@@ -64,6 +64,7 @@ def test_reference_white_furnace():
                 float(sum(x[0] * w for x, w in zip(lut_ref.split_sum([nv], [r], "beckmann"), (0.04, 1.0)))), rel=1e-2)
 
 
+@pytest.mark.slow
 def test_kernel_reference_matches_brute_force(sunset_sheet):
     """The Monte Carlo reference (kernel) against the exact texel sum at sampled sphere pixels, r >= 0.25."""
     env = read_hdri(SAMPLE_HDRI).equirect
@@ -85,6 +86,7 @@ def test_kernel_reference_matches_brute_force(sunset_sheet):
         assert np.max(errors) < 0.08, (name, np.round(errors, 4))
 
 
+@pytest.mark.slow
 def test_constant_environment_split_sum_equals_reference(tmp_path):
     """Radiance 1 everywhere: both rows are A + B (metal) and albedo + F0 A + B (dielectric)."""
     _write_exr(tmp_path / "white.exr", np.ones((64, 128, 3)))
@@ -139,6 +141,7 @@ def test_sheet_files(sunset_sheet, bakes):
     assert sky.mean() > 0.3
 
 
+@pytest.mark.slow
 def test_beckmann_ibl_needs_beckmann_lut(bakes, tmp_path):
     run_cli("prefilter", SAMPLE_HDRI, "-o", tmp_path / "b_ibl", "--size", "16", "--ndf", "beckmann", "-q", check=0)
     proc = run_cli("preview", tmp_path / "b_ibl", "--lut", bakes / "lut.ktx2", "-o", tmp_path / "b.png", check=1)
@@ -177,6 +180,7 @@ def test_ground_plane_under_the_object(bakes):
     assert radius == pytest.approx(0.5 * np.linalg.norm(np.ptp(vertices, axis=0)), rel=0.1)
 
 
+@pytest.mark.slow
 def test_raw_and_r8_volumes_decode_like_ktx2(bakes, tmp_path):
     """A raw r32f volume decodes to the KTX2 r16f one (to half precision), an r8 one within its band."""
     record = json.loads((bakes / "torus.ktx2.json").read_text())
@@ -237,6 +241,7 @@ def test_same_input_same_bytes(bakes, tmp_path):
     assert (tmp_path / "a_s.png").read_bytes() == (tmp_path / "b_s.png").read_bytes()
 
 
+@pytest.mark.slow
 def test_bad_input(bakes, tmp_path):
     proc = run_cli("preview", tmp_path / "nothing", check=1)
     assert "nothing" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1

@@ -128,6 +128,7 @@ def test_includes_are_expanded():
     assert '#include "common.h"' not in text and "inline int dir_to_face" in text
 
 
+@pytest.mark.slow
 def test_wheel_ships_the_kernels(tmp_path):
     """An installed envbake (not only the checkout) finds kernels/: they are inside the wheel."""
     proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",

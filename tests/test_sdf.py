@@ -68,6 +68,7 @@ def test_reference_cube_distance_and_winding():
 
 # -- analytic shapes ------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_box_matches_closed_form():
     half = np.array([0.5, 0.3, 0.4])
     box = trimesh.creation.box(extents=2 * half)
@@ -87,6 +88,7 @@ def test_coarse_box_grid(resolution):
     assert np.abs(volume - exact).max() <= 1e-4 * _diag(grid)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sign", ["winding", "parity"])
 def test_sphere_and_torus_within_faceting_error(sign):
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
@@ -107,6 +109,7 @@ def test_sphere_and_torus_within_faceting_error(sign):
 
 # -- the six test meshes against brute force ------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", MESHES)
 def test_mesh_against_brute_force(name):
     mesh = _mesh(name)
@@ -129,6 +132,7 @@ def test_mesh_against_brute_force(name):
     assert agree >= 0.999, agree
 
 
+@pytest.mark.slow
 def test_sign_of_every_voxel_against_exact_winding_number():
     # Every voxel, not a sample: most are decided by their brick's or sub-brick's corners.
     mesh = _mesh("nonmanifold-head")
@@ -388,6 +392,7 @@ def _write_obj(path, vertices, faces):
         f.writelines(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in faces.tolist())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", EXTREMES)
 def test_cli_extreme_meshes_write_finite_exact_files(tmp_path, case):
     scale, offset = EXTREMES[case]

@@ -18,6 +18,7 @@ from tests.reference import sdf as ref
 trimesh = pytest.importorskip("trimesh")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sign", ["winding", "parity", "none"])
 def test_tiny_tiles_give_the_untiled_bits(sign):
     mesh = meshes.load("scan-with-holes")  # open: winding and parity differ, both must tile exactly
@@ -29,6 +30,7 @@ def test_tiny_tiles_give_the_untiled_bits(sign):
     assert np.array_equal(whole.view(np.uint32), tiled.view(np.uint32))
 
 
+@pytest.mark.slow
 def test_tiled_distances_against_brute_force():
     # far from a finely tessellated surface most voxels take the nearest of their brick's listed leaves
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
@@ -46,6 +48,7 @@ def test_tiled_distances_against_brute_force():
     assert (got[inside] < 0).all() and (got[outside] > 0).all()
 
 
+@pytest.mark.slow
 def test_progress_reaches_total_in_bricks():
     calls = []
     _, grid = sdf.bake(meshes.load("bumpy-torus"), sdf.SdfOptions(resolution=40),
@@ -73,6 +76,7 @@ def _peak(n, **kw):
     return json.loads(out.splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_memory_beside_the_volume_does_not_grow_with_the_grid():
     # Tiles of ~64^3 voxels at both sizes: what grows from N = 128 to 256 is the volume (4 -> 32 MB).
     # Untiled, the device's distance buffer and the sign's full-grid arrays grow with it several times over.
@@ -82,6 +86,7 @@ def test_memory_beside_the_volume_does_not_grow_with_the_grid():
     assert grown <= 1.25 * volume_grown + 16 * 2 ** 20, (grown / 2 ** 20, volume_grown / 2 ** 20)
 
 
+@pytest.mark.slow
 def test_a_tile_launched_in_chunks_against_brute_force(monkeypatch):
     """A tile's voxels go to the device in launches of CHUNK_ITEMS work-items; every launch must read
     its own bricks' nearest leaves and candidate lists (the second launch of a tile once read those

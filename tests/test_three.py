@@ -66,6 +66,7 @@ def frame_errors(env, report, mirror_x: bool = False) -> list[float]:
     return out
 
 
+@pytest.mark.browser
 @pytest.mark.parametrize("fmt,zstd", [("rgba16f", None), ("rgba16f", 5), ("rgba32f", None)])
 def test_three_background_shows_the_hdri(tmp_path, sunset, fmt, zstd):
     """The loader gives a 2D DataTexture (what three does today); repacked as a cube with
@@ -128,6 +129,7 @@ def mirror_sphere_error(env, report) -> float:
     return float(np.median(ref.relative_luminance_error(got, expect, floor)))
 
 
+@pytest.mark.browser
 def test_three_preset_shows_the_hdri_through_threes_hdr_cube_loader(tmp_path, sunset, monkeypatch):
     """--preset three's faces, loaded by three's own HDRCubeTextureLoader: as scene.background the
     views along ±X, ±Y, ±Z show the equirect (median ≤ 2 % per view), and as scene.environment (three

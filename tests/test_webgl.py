@@ -27,6 +27,7 @@ def f32_text(a) -> str:
     return base64.b64encode(np.ascontiguousarray(a, dtype="<f4").tobytes()).decode()
 
 
+@pytest.mark.browser
 def test_harness_round_trips_floats_through_a_shader():
     require_browser()
     points = np.random.default_rng(0).normal(size=(1000, 4)).astype(np.float32)  # 4 rows of 256
@@ -36,6 +37,7 @@ def test_harness_round_trips_floats_through_a_shader():
     np.testing.assert_array_equal(back, points * np.float32([2, 1, -1, 1]) + np.float32([0, 1, 0, 0]))
 
 
+@pytest.mark.browser
 @pytest.mark.parametrize("mode,message", [("throw", "thrown on purpose"), ("console", "logged on purpose")])
 def test_harness_fails_on_a_page_error_with_its_log(mode, message):
     require_browser()
@@ -129,6 +131,7 @@ def sunset():
     return hdri.read_hdri(HDRI_DIR / "sunset.exr")
 
 
+@pytest.mark.browser
 @pytest.mark.parametrize("fmt", ["rgba16f", "rgba32f"])
 def test_cubemap_through_the_gpu_sampler(tmp_path, sunset, fmt):
     """Every level of `envbake cubemap` uploaded face by face to TEXTURE_CUBE_MAP_POSITIVE_X + i:
@@ -185,6 +188,7 @@ def coded_points(n: int) -> np.ndarray:
     return np.concatenate([cube.texel_directions(n).reshape(-1, 3), directions(2048, seed=1)])
 
 
+@pytest.mark.browser
 def test_direction_coded_hdri_lands_every_direction_on_its_texel(tmp_path):
     require_browser()
     path, n = coded_cube(tmp_path)
@@ -210,6 +214,7 @@ def swap_plus_minus_x(faces):
     return faces
 
 
+@pytest.mark.browser
 @pytest.mark.parametrize("flaw", [mirror_plus_z, turn_plus_y, swap_plus_minus_x])
 def test_a_mirrored_turned_or_swapped_face_fails(tmp_path, flaw):
     """The same check on a file with one face spoiled in Python (its levels mirrored, turned, or
@@ -224,6 +229,7 @@ def test_a_mirrored_turned_or_swapped_face_fails(tmp_path, flaw):
     assert np.mean(err[spoiled] > 1.0) > 0.9, np.mean(err[spoiled] > 1.0)  # most land a texel or more off
 
 
+@pytest.mark.browser
 def test_prefiltered_specular_through_the_gpu_sampler(tmp_path, sunset):
     """`envbake prefilter`'s specular.ktx2, every level (roughness k / (L - 1)) uploaded the same
     way: GL's nearest texel is the pinned mapping's at every level, and level 0 (the unfiltered
@@ -255,6 +261,7 @@ def bilinear(table: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return top * (1 - fy) + bottom * fy, (table[y0, x0], table[y0, x1], table[y1, x0], table[y1, x1])
 
 
+@pytest.mark.browser
 @pytest.mark.parametrize("fmt", ["rg16f", "rg32f"])
 def test_lut_read_at_nv_roughness(tmp_path, fmt):
     """texture(lut, vec2(n.v, r)) on the file as stored (KTXorientation rd, first row uploaded =
@@ -310,6 +317,7 @@ def sample_sdf(path: Path, manifest: dict, points: np.ndarray, axes=(0, 1, 2)) -
     return decode_f32(got["values"]).reshape(-1, 4)[:, 0].astype(np.float64)
 
 
+@pytest.mark.browser
 @pytest.mark.parametrize("fmt", ["r16f", "r32f"])
 def test_sdf_volume_through_the_gpu_sampler(tmp_path, spot_reference, fmt):
     """The SDF KTX2 as a TEXTURE_3D, read trilinearly at world points through the sidecar's origin
