@@ -13,31 +13,44 @@ from __future__ import annotations
 import numpy as np
 
 
+# Vectors as (x, y, z) tuples of arrays that broadcast (points (P, 1), triangles (1, T)): the
+# arithmetic of np.cross and np.einsum written out, without their (P, T, 3) temporaries.
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
 def _segment_distance2(p, a, b):
-    """Squared distance from points p (P, 1, 3) to segments a-b (1, T, 3)."""
-    ab = b - a
-    t = np.einsum("ptc,ptc->pt", p - a, np.broadcast_to(ab, np.broadcast_shapes(p.shape, ab.shape)))
-    denom = np.einsum("tc,tc->t", ab[0], ab[0])[None, :]
-    t = np.clip(t / np.where(denom > 0, denom, 1.0), 0.0, 1.0)
-    q = a + t[..., None] * ab
-    d = p - q
-    return np.einsum("ptc,ptc->pt", d, d)
+    """Squared distance from points p to segments a-b."""
+    ab, ap = _sub(b, a), _sub(p, a)
+    denom = _dot(ab, ab)
+    t = np.clip(_dot(ap, ab) / np.where(denom > 0, denom, 1.0), 0.0, 1.0)
+    d = tuple(ap[c] - t * ab[c] for c in range(3))
+    return _dot(d, d)
 
 
 def point_triangle_distance(points, triangles) -> np.ndarray:
     """(P, T) exact distances from points (P, 3) to triangles (T, 3, 3)."""
-    p = np.asarray(points, np.float64)[:, None, :]
+    p = np.asarray(points, np.float64)
     tri = np.asarray(triangles, np.float64)
-    a, b, c = tri[None, :, 0], tri[None, :, 1], tri[None, :, 2]
-    n = np.cross(b - a, c - a)
-    nn = np.einsum("ptc,ptc->pt", n, n)
+    p = tuple(p[:, c, None] for c in range(3))
+    a, b, c = (tuple(tri[None, :, k, i] for i in range(3)) for k in range(3))
+    n = _cross(_sub(b, a), _sub(c, a))
+    nn = _dot(n, n)
     # Foot of the perpendicular and its barycentric test (edge functions against the normal).
-    h = np.einsum("ptc,ptc->pt", p - a, np.broadcast_to(n, np.broadcast_shapes(p.shape, n.shape))) / nn
-    foot = p - h[..., None] * n
+    h = _dot(_sub(p, a), n) / nn
+    foot = tuple(p[i] - h * n[i] for i in range(3))
     inside = np.ones(h.shape, bool)
     for u, v in ((a, b), (b, c), (c, a)):
-        e = np.cross(v - u, foot - u)
-        inside &= np.einsum("ptc,ptc->pt", e, np.broadcast_to(n, e.shape)) >= 0.0
+        inside &= _dot(_cross(_sub(v, u), _sub(foot, u)), n) >= 0.0
     plane2 = h * h * nn
     edge2 = np.minimum(np.minimum(_segment_distance2(p, a, b), _segment_distance2(p, b, c)),
                        _segment_distance2(p, c, a))
@@ -66,14 +79,13 @@ def winding_number(points, triangles, chunk: int = 1_000_000) -> np.ndarray:
     triangles = np.asarray(triangles, np.float64)
     out = np.zeros(len(points))
     rows = max(1, chunk // max(1, len(triangles)))
+    corners = [tuple(triangles[None, :, k, i] for i in range(3)) for k in range(3)]   # (1, T) each
     for i in range(0, len(points), rows):
-        p = points[i:i + rows, None, None, :]
-        r = triangles[None] - p                     # (P, T, 3, 3)
-        la = np.linalg.norm(r, axis=-1)             # (P, T, 3)
-        a, b, c = r[..., 0, :], r[..., 1, :], r[..., 2, :]
-        det = np.einsum("ptc,ptc->pt", a, np.cross(b, c))
-        div = (la[..., 0] * la[..., 1] * la[..., 2] + np.einsum("ptc,ptc->pt", a, b) * la[..., 2]
-               + np.einsum("ptc,ptc->pt", a, c) * la[..., 1] + np.einsum("ptc,ptc->pt", b, c) * la[..., 0])
+        p = tuple(points[i:i + rows, c, None] for c in range(3))                      # (P, 1) each
+        a, b, c = (_sub(corner, p) for corner in corners)                              # (P, T) each
+        la, lb, lc = (np.sqrt(_dot(v, v)) for v in (a, b, c))
+        det = _dot(a, _cross(b, c))
+        div = la * lb * lc + _dot(a, b) * lc + _dot(a, c) * lb + _dot(b, c) * la
         out[i:i + rows] = (2.0 * np.arctan2(det, div)).sum(axis=1) / (4.0 * np.pi)
     return out
 
