@@ -45,10 +45,11 @@ def _weights(lobe: str, alpha: float, n: np.ndarray, dirs: np.ndarray) -> np.nda
     nl = n @ dirs.T
     if lobe == "cosine":
         return np.maximum(nl, 0.0)
-    h = n[:, None, :] + dirs[None, :, :]
-    norm = np.linalg.norm(h, axis=-1)
+    # the half vector h = n + l per component, (B, T) each: no (B, T, 3) temporaries
+    h = [n[:, k, None] + dirs[None, :, k] for k in range(3)]
+    norm = np.sqrt(h[0] * h[0] + h[1] * h[1] + h[2] * h[2])
     with np.errstate(invalid="ignore", divide="ignore"):
-        nh = np.einsum("bk,btk->bt", n, h) / norm
+        nh = (n[:, 0, None] * h[0] + n[:, 1, None] * h[1] + n[:, 2, None] * h[2]) / norm
     nh = np.nan_to_num(nh)
     return np.where(nl > 0, ndf(lobe, alpha, nh) * nl, 0.0)
 
