@@ -1,5 +1,5 @@
-"""Paths to the test data (tests/data: real HDRIs, conventions.json; meshes are in tests/meshes.py)
-and a runner for the CLI."""
+"""Paths to the test data (tests/data: real HDRIs, conventions.json; meshes are in tests/meshes.py),
+a runner for the CLI, and the markers' rules and --fuzz-cases option (docs/testing.md)."""
 
 from __future__ import annotations
 
@@ -58,7 +58,10 @@ def fuzz_cases(pytestconfig) -> int | None:
     """The --fuzz-cases (or ENVBAKE_FUZZ_CASES) count, or None for each fuzzer's own."""
     value = pytestconfig.getoption("--fuzz-cases")
     if value is None and os.environ.get("ENVBAKE_FUZZ_CASES"):
-        value = int(os.environ["ENVBAKE_FUZZ_CASES"])
+        text = os.environ["ENVBAKE_FUZZ_CASES"]
+        if not text.strip().isdigit():
+            raise pytest.UsageError(f"ENVBAKE_FUZZ_CASES must be a number of cases, not {text!r}")
+        value = int(text)
     if value is not None and value < 1:
         raise pytest.UsageError(f"--fuzz-cases must be at least 1, not {value}")
     return value
