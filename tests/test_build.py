@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import shutil
 import signal
@@ -21,7 +22,7 @@ import envbake
 from envbake import build as eb
 from envbake.build import BuildOptions, ManifestError
 
-from .conftest import run_cli
+from .conftest import ROOT, no_constant, run_cli
 from .test_cubemap import write_image
 
 CUBE_OBJ = """v -1 -1 -1\nv 1 -1 -1\nv 1 1 -1\nv -1 1 -1\nv -1 -1 1\nv 1 -1 1\nv 1 1 1\nv -1 1 1
@@ -135,6 +136,7 @@ def test_bad_manifest_exits_2_and_keep_going_fails_only_that_bake(tmp_path):
 # Incremental
 
 
+@pytest.mark.slow
 def test_second_run_bakes_nothing_and_changes_rebake_only_their_jobs(tmp_path):
     manifest = _project(tmp_path, CUBEMAP_BAKE + '[[bake]]\nkind = "cubemap"\ninputs = "hdri/a.exr"\n'
                                                  'output = "out/{stem}_small.ktx2"\nface_size = 8\n')
@@ -173,6 +175,7 @@ def test_second_run_bakes_nothing_and_changes_rebake_only_their_jobs(tmp_path):
 # Byte-identical to the single commands
 
 
+@pytest.mark.slow
 def test_outputs_are_byte_identical_to_the_single_commands(tmp_path):
     (tmp_path / "meshes").mkdir()
     (tmp_path / "meshes" / "box.obj").write_text(CUBE_OBJ)
@@ -229,6 +232,7 @@ multiscatter = true
 # Failures
 
 
+@pytest.mark.slow
 def test_keep_going_fails_each_bad_bake_with_a_clear_message(tmp_path):
     _project(tmp_path, """[[bake]]
 kind = "cubemap"
@@ -307,6 +311,7 @@ def _wait_for(path: Path, proc, timeout=60.0) -> int:
     return int(path.read_text())
 
 
+@pytest.mark.slow
 def test_sigkill_of_a_worker_leaves_no_partial_file_and_the_next_run_completes(tmp_path):
     _project(tmp_path, CUBEMAP_BAKE)
     pause = tmp_path / "pause"
@@ -333,6 +338,7 @@ def test_sigkill_of_a_worker_leaves_no_partial_file_and_the_next_run_completes(t
     assert _tree(tmp_path / "out") == _tree(ref / "out")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_interrupting_the_build_keeps_finished_outputs_and_the_next_run_resumes(tmp_path, signum):
     _project(tmp_path, CUBEMAP_BAKE, hdris=("a", "b", "c"))
@@ -368,6 +374,7 @@ def _check_cache(cache: Path, keys: set[str]):
     assert [p for p in cache.iterdir() if p.name.startswith(".tmp")] == []
 
 
+@pytest.mark.slow
 def test_two_concurrent_builds_share_one_cache(tmp_path):
     cache = tmp_path / "cache"
     manifest = CUBEMAP_BAKE + '[[bake]]\nkind = "cubemap"\ninputs = "hdri/*.exr"\noutput = "out/{stem}.dds"\n' \
@@ -406,6 +413,7 @@ def test_two_concurrent_builds_share_one_cache(tmp_path):
     _no_partial_files(tmp_path)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rel", ["../escaped.txt", "b.dds", "sub/../../escaped.txt"])
 def test_a_cache_entry_naming_a_file_its_job_does_not_write_is_never_copied(tmp_path, rel):
     # A shared cache is written by other machines: an entry listing ../x, or another job's output,
@@ -456,6 +464,7 @@ def test_default_jobs_suit_the_device(tmp_path):
 # The Python API
 
 
+@pytest.mark.slow
 def test_a_build_that_bakes_nothing_loads_neither_numpy_nor_opencl(tmp_path):
     """Most pipeline runs bake nothing: reading the manifest, hashing and copying must not pay for
     numpy and pyopencl (0.2 s, most of such a run)."""
@@ -494,3 +503,63 @@ def test_python_api_exposes_the_stages_and_their_options(tmp_path):
     # nothing heavy until used: the stage table (envbake.stages and the light modules it reads) only
     assert set(json.loads(child.stdout)) == {"envbake", "envbake.errors", "envbake.memory", "envbake.options",
                                              "envbake.presets", "envbake.stages"}
+
+
+# -- defects the fuzzers (test_fuzz.py) found, each on a file made by hand, failing before its fix ----
+
+@pytest.mark.parametrize("bake,problem", [
+    ('kind = ["sdf"]\ninputs = "a.obj"\noutput = "a.ktx2"', "unknown kind"),
+    ('kind = "cubemap"\ninputs = "a.exr"\noutput = "a.ktx2"\nrotate = nan', "--rotate must be a finite number"),
+    ('kind = "prefilter"\ninputs = "a.exr"\noutput = "a_ibl"\nrotate = -inf', "--rotate must be a finite number"),
+    ('kind = "sdf"\ninputs = "a.obj"\noutput = "a.ktx2"\nbeta = inf', "beta must be a finite number"),
+], ids=["kind is a list", "rotate nan", "rotate -inf", "beta inf"])
+def test_manifest_values_of_the_wrong_type_or_not_finite_are_manifest_errors(tmp_path, bake, problem):
+    from envbake import build as eb
+
+    (tmp_path / "envbake.toml").write_text("[[bake]]\n" + bake + "\n")
+    with pytest.raises(eb.ManifestError, match=problem) as err:
+        eb.plan(tmp_path / "envbake.toml")
+    assert str(err.value).startswith(f"{tmp_path / 'envbake.toml'}:")
+
+
+LUT_BAKE = '[[bake]]\nkind = "lut"\noutput = "lut.ktx2"\nsize = 8\n'
+
+
+@pytest.mark.parametrize("state", ["[]", '{"version": 1, "outputs": []}', '{"version": 1, "outputs": {"lut.ktx2": 7}}'])
+def test_a_damaged_state_file_means_rebake(tmp_path, state):
+    """The state file is envbake's own record: whatever it holds, a build reads it as "nothing known"
+    (it crashed on a JSON list, or on outputs that are not a table)."""
+    from envbake import build as eb
+
+    (tmp_path / "envbake.toml").write_text(LUT_BAKE)
+    (tmp_path / eb.STATE_FILE).write_text(state)
+    result = eb.build(tmp_path / "envbake.toml", eb.BuildOptions(dry_run=True))
+    assert [job.status for job in result.jobs] == ["would-bake"]
+
+
+def test_a_state_file_cannot_make_a_rebake_delete_another_file_or_write_nan(tmp_path):
+    """A build deletes the outputs a job wrote last time and no longer writes; a state file listing
+    the manifest's input (or anything else) as such an output made the re-bake delete it. And the
+    entries of other outputs were written back as they were, NaN included."""
+    from envbake import build as eb
+
+    (tmp_path / "envbake.toml").write_text(LUT_BAKE)
+    (tmp_path / "keep.txt").write_text("not an output")
+    state = {"version": eb.STATE_VERSION, "outputs": {
+        "lut.ktx2": {"key": "0" * 64, "outputs": {"keep.txt": "0" * 64, "../keep.txt": "0" * 64}},
+        "other.ktx2": {"key": "0" * 64, "outputs": {"other.ktx2": "0" * 64}, "note": math.nan}}}
+    (tmp_path / eb.STATE_FILE).write_text(json.dumps(state))
+    result = eb.build(tmp_path / "envbake.toml", eb.BuildOptions(jobs=1))
+    assert [job.status for job in result.jobs] == ["baked"]
+    assert (tmp_path / "keep.txt").read_text() == "not an output" and (tmp_path / "lut.ktx2").is_file()
+    saved = json.loads((tmp_path / eb.STATE_FILE).read_text(), parse_constant=no_constant)["outputs"]
+    assert saved["other.ktx2"] == {"key": "0" * 64, "outputs": {"other.ktx2": "0" * 64}}
+
+
+def test_an_input_that_is_a_device_fails_its_job_instead_of_hashing_forever(tmp_path):
+    (tmp_path / "envbake.toml").write_text('[[bake]]\nkind = "sdf"\ninputs = "/dev/zero"\noutput = "z.ktx2"\n')
+    code = ("import sys, envbake; r = envbake.build(sys.argv[1], envbake.BuildOptions(dry_run=True)); "
+            "print(r.jobs[0].status, r.jobs[0].error)")
+    proc = subprocess.run([sys.executable, "-c", code, str(tmp_path / "envbake.toml")], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.stdout.strip() == "failed /dev/zero: is not a regular file", proc.stderr
