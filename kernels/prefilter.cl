@@ -297,7 +297,7 @@ inline float4 sample_cube_cubic(__global const float4 *cube, int n, int face, fl
 }
 
 /* A cascade level: the scales' partial sums (prefilter_scale outputs, concatenated; parts[p] =
- * (offset, face size)) read with seamless bilinear filtering at each texel's direction, plus the
+ * (offset, face size)) read with seamless bicubic filtering at each texel's direction, plus the
  * exact sun sum, normalised by the summed weight. Global size (n, n, 6). */
 __kernel void prefilter_combine(__global const float4 *partials, __global const int2 *parts, int part_count,
                                 int lobe, float a2,
