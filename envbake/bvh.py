@@ -134,10 +134,10 @@ def build_bvh(vertices, faces, winding: bool = True, rt=None) -> Bvh:
     device_wide, device_expansion = rt.to_device(wide, writable=True), rt.to_device(expansion, writable=True)
     lanes = len(wide_lanes["first"])
     slack = 1e-6 * float(np.abs(points).max() + 1.0)  # float32 rounding: keep oriented boxes conservative
-    rt.run("bvh_lanes", (lanes,), device_points, device_faces, rt.to_device(wide_lanes["first"]),
-           rt.to_device(wide_lanes["count"]), rt.to_device(wide_lanes["slot"]), rt.to_device(wide_lanes["ref"]),
-           np.int32(ORIENTED_TRIANGLES), np.int32(lanes),
-           np.float32(slack), np.int32(winding), device_wide, device_expansion)
+    rt.run_items("bvh_lanes", lanes, device_points, device_faces, rt.to_device(wide_lanes["first"]),
+                 rt.to_device(wide_lanes["count"]), rt.to_device(wide_lanes["slot"]), rt.to_device(wide_lanes["ref"]),
+                 np.int32(ORIENTED_TRIANGLES), np.int32(lanes),
+                 np.float32(slack), np.int32(winding), device_wide, device_expansion)
     packets = _packets(vertices, sorted_faces, packet_start)  # on the host while the device fills the lanes
     rt.to_host(device_wide, out=wide)
     if winding:
@@ -157,8 +157,8 @@ def _morton_order(rt, device_points, faces, points):
     scale = np.full(4, 1.0 / extent if extent > 0 else 0.0, np.float32)  # one scale: the cells are cubes
     index_bits = max(1, (f - 1).bit_length())
     keys = rt.empty(8 * f)
-    rt.run("bvh_morton", (f,), device_points, rt.to_device(faces), np.int32(f), origin, scale,
-           np.int32(index_bits), keys)
+    rt.run_items("bvh_morton", f, device_points, rt.to_device(faces), np.int32(f), origin, scale,
+                 np.int32(index_bits), keys)
     host_keys = rt.to_host(keys, (f,), np.uint64)
     host_keys.sort()  # distinct keys: every sort gives this order, and the keys carry their triangles
     order = (host_keys & np.uint64((1 << index_bits) - 1)).astype(np.int64)  # the low bits: the triangle
@@ -173,7 +173,7 @@ def _radix_tree(rt, keys):
     if f == 1:
         return np.zeros(1, np.int64), np.ones(1, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
     out = [rt.empty(4 * (f - 1)) for _ in range(4)]
-    rt.run("bvh_radix_tree", (f - 1,), rt.to_device(keys), np.int32(f), *out)
+    rt.run_items("bvh_radix_tree", f - 1, rt.to_device(keys), np.int32(f), *out)
     first, last, left, right = (rt.to_host(b, (f - 1,), np.int32) for b in out)
     leaves = np.arange(f, dtype=np.int32)
     return (np.concatenate([first, leaves]), np.concatenate([last - first + 1, np.ones(f, np.int32)]),

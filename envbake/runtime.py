@@ -385,6 +385,17 @@ class Runtime:
         return self.kernel(name)(self.queue, tuple(int(g) for g in global_size),
                                  None if local_size is None else tuple(local_size), *args)
 
+    def run_items(self, name: str, count: int, *args):
+        """Enqueue a 1D kernel over `count` items (count > 0) in work-groups of ITEM_GROUP, its global
+        size rounded up: the kernel returns early past its count. Left to choose, a driver fits the
+        group to each count (PoCL: the whole range in one group when it can, one core), and PoCL
+        compiles the kernel anew for every group size it meets, so every new count recompiled it."""
+        groups = -(-int(count) // ITEM_GROUP)
+        return self.run(name, (groups * ITEM_GROUP,), *args, local_size=(ITEM_GROUP,))
+
+
+ITEM_GROUP = 64  # work-items a group of Runtime.run_items: a multiple of every GPU's SIMD width
+
 
 def face_tile(n: int) -> tuple[int, int, int]:
     """Work-group shape for kernels over (n, n, faces) of a cube: 8 x 8 texels of one face share

@@ -214,14 +214,14 @@ class _Scene:
         the bricks' centre distances stay in brick_dist."""
         rt, start = self.rt, np.int32(tile.first_brick)
         groups = -(-int(self.bricks[0]) // 2) * -(-int(self.bricks[1]) // 2) * -(-tile.layers // 2)  # 2^3 bricks each
-        rt.run("sdf_brick_distance", (groups,), self.wide, self.packets, self.origin, self.h, self.bricks, start,
-               np.int32(tile.bricks), self.brick_dist, self.brick_leaf, self.candidate_count, self.candidates)
+        rt.run_items("sdf_brick_distance", groups, self.wide, self.packets, self.origin, self.h, self.bricks, start,
+                     np.int32(tile.bricks), self.brick_dist, self.brick_leaf, self.candidate_count, self.candidates)
         items = tile.bricks * SUBS_PER_BRICK  # a work-item: a 2^3 sub-brick's voxels
         chunk = CHUNK_ITEMS // SUB_VOXELS
         for offset in range(0, items, chunk):
-            rt.run("sdf_voxel_distance", (min(chunk, items - offset),), self.wide, self.packets, self.origin,
-                   self.h, self.dims, self.bricks, start, np.int32(offset), np.int32(items), np.int32(tile.z0),
-                   self.brick_leaf, self.candidate_count, self.candidates, self.dist)
+            rt.run_items("sdf_voxel_distance", min(chunk, items - offset), self.wide, self.packets, self.origin,
+                         self.h, self.dims, self.bricks, start, np.int32(offset), np.int32(items), np.int32(tile.z0),
+                         self.brick_leaf, self.candidate_count, self.candidates, self.dist)
         rt.to_host(self.dist, out=slab)  # exactly the slab's bytes: the buffer's head
 
     def brick_distances(self, tile: _Tile) -> np.ndarray:
@@ -259,8 +259,8 @@ class _ParitySign:
         bits = rt.to_device(np.zeros(depth * ny * nx, np.uint8), writable=True)  # the kernel flips its bits
         for axis in range(3):
             rows = (ny * depth, nx * depth, nx * ny)[axis]
-            rt.run("sdf_parity", (rows,), *self.tree, s.origin, s.h, s.dims, np.int32(axis), np.int32(tile.z0),
-                   np.int32(depth), self.carry, bits)
+            rt.run_items("sdf_parity", rows, *self.tree, s.origin, s.h, s.dims, np.int32(axis), np.int32(tile.z0),
+                         np.int32(depth), self.carry, bits)
         b = rt.to_host(bits, (depth, ny, nx), np.uint8)
         return ((b & 1) + ((b >> 1) & 1) + ((b >> 2) & 1)) >= 2
 
@@ -395,9 +395,9 @@ class _WindingSign:
             chunk = CHUNK_ITEMS // SUB_VOXELS  # 2^3 points a work-item
             for start in range(0, len(index), chunk):
                 count = min(chunk, len(index) - start)
-                rt.run("sdf_winding_blocks", (count,), s.wide, self.expand, s.packets, self.beta, base,
-                       np.float32(spacing), lattice, np.int32(z_offset), np.int32(start), np.int32(len(index)),
-                       device_index, device_mask, out)
+                rt.run_items("sdf_winding_blocks", count, s.wide, self.expand, s.packets, self.beta, base,
+                             np.float32(spacing), lattice, np.int32(z_offset), np.int32(start), np.int32(len(index)),
+                             device_index, device_mask, out)
             rt.to_host(out, out=w)
         return w
 
