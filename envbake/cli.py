@@ -487,8 +487,7 @@ def run() -> None:
     The command runs on a thread so that the main thread, waiting for it, takes SIGINT and SIGTERM
     at once: Python runs a signal handler only in the main thread and between its bytecodes, and a
     bake's thread spends seconds inside single device, decode or encode calls. Every output is
-    written, synced and renamed by the end; the teardown (PoCL's worker threads, hundreds of MB of
-    arrays) took 0.04 s of a 1 s bake."""
+    written, synced and renamed by the end, before the teardown (PoCL's worker threads, the arrays)."""
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, _stop)
     status = []

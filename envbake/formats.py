@@ -90,8 +90,8 @@ HALF_KERNEL_MIN = 1 << 18  # values; below this numpy is as quick as a kernel la
 def to_half(a: np.ndarray) -> np.ndarray:
     """float32 → IEEE half '<f2', round to nearest even, NaN → 0 and anything beyond ±HALF_MAX
     (±Inf too) → ±HALF_MAX, so no file gets an Inf. Large arrays go to the OpenCL device this
-    process baked on, if any (on PoCL 7x faster than numpy's astype, which converts in scalar
-    code); the bits are the same either way."""
+    process baked on, if any (numpy's astype converts in scalar code); the bits are the same
+    either way."""
     from . import runtime
 
     rt = runtime.active()

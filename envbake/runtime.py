@@ -399,7 +399,7 @@ ITEM_GROUP = 64  # work-items a group of Runtime.run_items: a multiple of every 
 
 def face_tile(n: int) -> tuple[int, int, int]:
     """Work-group shape for kernels over (n, n, faces) of a cube: 8 x 8 texels of one face share
-    source texels (2x faster on PoCL than its default row-shaped groups) and fit every device."""
+    source texels (PoCL's default groups are rows, which share fewer) and fit every device."""
     t = min(8, n)
     return (t, t, 1)
 
