@@ -31,7 +31,7 @@ MAX_MEMORY_ENV = "ENVBAKE_MAX_MEMORY"
 
 # -- the model's constants (measured; see docs/limits.md) ---------------------------------------
 
-BASELINE = 175 * MiB        # python, numpy, pyopencl and the PoCL CPU devices, doing nothing (lut --size 8)
+BASELINE = 160 * MiB        # python, numpy, pyopencl and the PoCL CPU devices, doing nothing (lut --size 8)
 IMAGE_LIBRARIES = 40 * MiB  # OpenImageIO and OpenEXR, loaded by the HDRI stages
 MESH_LIBRARIES = 2 * MiB    # what the mesh readers add (sdf of spot.obj, 5856 triangles, at N = 64)
 # Address space a process reserves beyond its resident peak (libraries mapped but not read, thread
