@@ -13,7 +13,8 @@ process; docs/limits.md has the table): when a stage's buffers change, re-measur
 
 What a bake may use is the memory available (/proc/meminfo MemAvailable, a cgroup's limit, the
 address-space limit RLIMIT_AS), or `--max-memory` / ENVBAKE_MAX_MEMORY when set. The refusal names
-the largest size that fits. This module imports no numpy (envbake build estimates its jobs with it).
+the largest size that fits. Importing this module loads no numpy (envbake build reads its manifest
+with it); reading an image's header goes through envbake.imageio.
 """
 
 from __future__ import annotations
@@ -104,19 +105,16 @@ def read_header(path) -> ImageHeader | None:
         file_bytes = os.stat(path).st_size
     except OSError:
         return None
-    import OpenImageIO as oiio
+    from .imageio import UnreadableImage, open_image
 
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        oiio.geterror()  # read_hdri reports it
-        return None
     try:
-        spec = inp.spec()
-        cube = spec.get_string_attribute("textureformat").lower() == "cubeface environment"
-        decoded = "half" if str(spec.format).lower() == "half" else "float"
-        return ImageHeader(spec.width, spec.height, decoded, cube, file_bytes)
-    finally:
-        inp.close()
+        image = open_image(path)
+    except UnreadableImage:  # read_hdri reports it
+        return None
+    with image:
+        cube = image.string_attribute("textureformat").lower() == "cubeface environment"
+        decoded = "half" if image.pixel_format == "half" else "float"
+        return ImageHeader(image.width, image.height, decoded, cube, file_bytes)
 
 
 def _source_parts(header: ImageHeader) -> dict[str, float]:
