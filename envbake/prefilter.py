@@ -53,7 +53,6 @@ from .texture import Texture
 log = logging.getLogger("envbake")
 Progress = Callable[[int, int], None]  # (done, total) in work units
 
-_LOBES = NDF_IDS  # kernels/prefilter.cl: LOBE_GGX = NDF_GGX, LOBE_BECKMANN = NDF_BECKMANN
 
 
 IRRADIANCE_SIZE = 32       # face size of the irradiance cube
@@ -248,7 +247,7 @@ def bake_level(split: SunSplit, ndf: str, k: int, levels: int, samples: int, n0:
     n = n0 >> k
     alpha = (roughness_of(k, levels) if roughness is None else roughness) ** 2
     a2 = np.float32(alpha * alpha)
-    lobe = np.int32(_LOBES[ndf])
+    lobe = np.int32(NDF_IDS[ndf])  # kernels/prefilter.cl: LOBE_GGX = NDF_GGX, LOBE_BECKMANN = NDF_BECKMANN
     norm = np.float32(lobe_integral(ndf, alpha))
     out = rt.empty(6 * n * n * 16)
     plan = _plan_level(k, n, alpha, samples, n0, method, ndf)
