@@ -25,6 +25,8 @@ LUT_FORMATS = ("rg16f", "rg32f")
 SDF_FORMATS = ("r16f", "r32f", "r8")
 SIGN_METHODS = ("winding", "parity", "none")
 SDF_CONTAINERS = ("ktx2", "dds", "raw")
+SDF_MAX_BAND = 32.0  # voxels: a wider band is a dense volume
+SDF_MAX_MIPS = 8
 
 
 def check_choice(flag: str, value, choices) -> None:
@@ -255,6 +257,12 @@ class SdfOptions:
     max_memory: int | None = None
     """Refuse the bake (MemoryLimitError) when its estimated peak exceeds this many bytes (None:
     ENVBAKE_MAX_MEMORY, else the memory available; envbake.memory)."""
+    sparse: bool = False
+    """Write a narrow-band brick volume (atlas + indirection per mip) instead of a dense volume."""
+    band: float | None = None
+    """Sparse outputs: the band's half-width in voxels (None: 4 for brick volumes, 3 for .vdb, OpenVDB's)."""
+    mips: int = 3
+    """Brick volumes: mip levels, each at twice the voxel size of the one before."""
 
 
 SDF_DEFAULTS = SdfOptions()
@@ -279,6 +287,10 @@ def check_sdf(options: SdfOptions) -> None:
     check_max_memory(options.max_memory)
     if not (options.beta > 1.0 and math.isfinite(options.beta)):
         raise OptionError(f"beta must be a finite number above 1, not {options.beta}")
+    if options.band is not None and not (1.0 <= options.band <= SDF_MAX_BAND):
+        raise OptionError(f"--band must be between 1 and {SDF_MAX_BAND:g} voxels, not {options.band}")
+    if not 1 <= options.mips <= SDF_MAX_MIPS:
+        raise OptionError(f"--mips must be between 1 and {SDF_MAX_MIPS}, not {options.mips}")
 
 
 # -- preview --------------------------------------------------------------------------------------
