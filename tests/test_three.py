@@ -130,6 +130,23 @@ def mirror_sphere_error(env, report) -> float:
     return float(np.median(ref.relative_luminance_error(got, expect, floor)))
 
 
+# Negative controls of a three preset: its frame replaced by envbake's default frame (and that turned
+# half a turn about y): every view is off, and so is the mirror sphere.
+WRONG_FRAMES = {"default": ((1, 0, 0), (0, 1, 0), (0, 0, 1)), "turned": ((-1, 0, 0), (0, 1, 0), (0, 0, -1))}
+
+
+def assert_wrong_frames_fail(sunset, monkeypatch, preset, render) -> None:
+    """render(name) bakes `preset` (its frame swapped for WRONG_FRAMES[name]) and returns the page's report;
+    the mirror sphere is checked on "default"."""
+    for name, frame in WRONG_FRAMES.items():
+        monkeypatch.setitem(presets.CUBEMAP_PRESETS, preset.name, dataclasses.replace(preset, frame=frame))
+        report = render(name)
+        errors = frame_errors(sunset, report)
+        assert min(errors) > 0.02, (name, errors)  # every view is off
+        if name == "default":
+            assert mirror_sphere_error(sunset, report) > 0.1
+
+
 @pytest.mark.browser
 def test_three_preset_shows_the_hdri_through_threes_hdr_cube_loader(tmp_path, sunset, monkeypatch):
     """--preset three's faces, loaded by three's own HDRCubeTextureLoader: as scene.background the
@@ -150,15 +167,10 @@ def test_three_preset_shows_the_hdri_through_threes_hdr_cube_loader(tmp_path, su
     assert max(errors) <= 0.02, errors
     assert mirror_sphere_error(sunset, report) <= 0.03
 
-    wrong = {"default": ((1, 0, 0), (0, 1, 0), (0, 0, 1)), "turned": ((-1, 0, 0), (0, 1, 0), (0, 0, -1))}
-    for name, frame in wrong.items():
-        monkeypatch.setitem(presets.CUBEMAP_PRESETS, "three", dataclasses.replace(presets.THREE, frame=frame))
+    def render(name):
         cubemap.cubemap(sunset, tmp_path / name, CubemapOptions(face_size=SIZE, preset="three"))
-        report = render_hdr(tmp_path / name, sphere=name == "default")
-        errors = frame_errors(sunset, report)
-        assert min(errors) > 0.02, (name, errors)  # every view is off
-        if name == "default":
-            assert mirror_sphere_error(sunset, report) > 0.1
+        return render_hdr(tmp_path / name, sphere=name == "default")
+    assert_wrong_frames_fail(sunset, monkeypatch, presets.THREE, render)
 
 
 # The OpenGL cube map table (major axis, then sc, tc with s = (sc/|ma| + 1)/2, t = (tc/|ma| + 1)/2): the
@@ -286,15 +298,10 @@ def test_three_bc6h_preset_shows_the_hdri_through_threes_dds_loader(tmp_path, su
     assert max(errors) <= 0.02, errors
     assert mirror_sphere_error(sunset, report) <= 0.03
 
-    wrong = {"default": ((1, 0, 0), (0, 1, 0), (0, 0, 1)), "turned": ((-1, 0, 0), (0, 1, 0), (0, 0, -1))}
-    for name, frame in wrong.items():
-        monkeypatch.setitem(presets.CUBEMAP_PRESETS, "three-bc6h", dataclasses.replace(presets.THREE_BC6H, frame=frame))
+    def render(name):
         cubemap.cubemap(sunset, tmp_path / f"{name}.dds", CubemapOptions(face_size=SIZE, preset="three-bc6h"))
-        report = render_dds(tmp_path / f"{name}.dds", sphere=name == "default")
-        errors = frame_errors(sunset, report)
-        assert min(errors) > 0.02, (name, errors)
-        if name == "default":
-            assert mirror_sphere_error(sunset, report) > 0.1
+        return render_dds(tmp_path / f"{name}.dds", sphere=name == "default")
+    assert_wrong_frames_fail(sunset, monkeypatch, presets.THREE_BC6H, render)
 
 
 def test_three_bc6h_preset_file_reads_back_in_threes_frame(tmp_path, sunset):

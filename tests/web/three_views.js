@@ -34,3 +34,17 @@ export function axisViews(read) {
     return { look, ...read(camera) };
   });
 }
+
+// A mirror sphere (radius 1, metal, roughness 0) lit by `cube` as scene.environment (three prefilters
+// it, PMREMGenerator) in front of a black background, seen from (0, 0, 3) down -Z with a vertical
+// field of `fov` degrees.
+export function mirrorSphereView(scene, cube, read, fov) {
+  scene.background = null;
+  scene.environment = cube;
+  const mirror = new THREE.MeshStandardMaterial({ color: 0xffffff, metalness: 1, roughness: 0 });
+  scene.add(new THREE.Mesh(new THREE.SphereGeometry(1, 64, 32), mirror));
+  const camera = new THREE.PerspectiveCamera(fov, 1, 0.1, 10);
+  camera.position.set(0, 0, 3);
+  camera.lookAt(0, 0, 0);
+  return read(camera);
+}
