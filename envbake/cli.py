@@ -197,7 +197,8 @@ def _refuse_preset_decides(kind: str, preset: str) -> None:
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="One JSON document for machines.")
 def info(file, as_json):
-    """Describe a KTX2, KTX1, DDS or EXR file: type, size, format, levels, per-level statistics."""
+    """Describe a KTX2, KTX1, DDS or EXR file (type, size, format, levels, per-level statistics) or an
+    OpenVDB file (grids, class, transform, background, active voxels, bounds, value range)."""
     from .info import describe_file, format_text
 
     report = _run(lambda: describe_file(file))
@@ -224,20 +225,23 @@ def devices():
 @main.command("sdf")
 @click.argument("mesh", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Output file (default: <stem>_sdf.ktx2 / .dds / .raw).")
+              help="Output file (default: <stem>_sdf.ktx2 / .dds / .raw; .vdb: an OpenVDB level set of the band).")
 @click.option("--resolution", type=int, default=None, help="Voxels N along the longest padded axis [default: 64].")
 @click.option("--voxel-size", type=float, default=None, help="Voxel edge H in mesh units (instead of --resolution).")
 @click.option("--padding", type=int, default=2, show_default=True, help="Voxels of padding on every side.")
-@click.option("--format", "fmt", type=click.Choice(["r16f", "r32f", "r8"]), default="r16f", show_default=True)
+@click.option("--format", "fmt", type=click.Choice(["r16f", "r32f", "r8"]), default=None,
+              help="Sample format [default: r16f; r32f for a .vdb, whose r16f is OpenVDB's half floats].")
 @click.option("--sign", type=click.Choice(["winding", "parity", "none"]), default="winding", show_default=True)
-@click.option("--container", "sdf_container", type=click.Choice(["ktx2", "dds", "raw"]), default=None,
+@click.option("--container", "sdf_container", type=click.Choice(["ktx2", "dds", "raw", "vdb"]), default=None,
               help="Container; default: from the output's extension.")
 @click.option("--max-voxels", type=int, default=512 ** 3, show_default=True, help="Refuse larger grids.")
+@click.option("--band", type=float, default=None, metavar="FLOAT",
+              help="Sparse outputs: the narrow band's half-width in voxels [default: 3 for .vdb, OpenVDB's].")
 @max_memory_option
 @device_option
 @quiet_option
-def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_container, max_voxels, max_memory,
-                device, quiet):
+def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_container, max_voxels, band,
+                max_memory, device, quiet):
     """Triangle mesh → 3D signed distance volume (negative inside)."""
     from .sdf import SdfOptions, sdf as bake_sdf
 
@@ -245,12 +249,18 @@ def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_co
     if resolution is not None and voxel_size is not None:
         raise click.UsageError("give --resolution or --voxel-size, not both")
     output = output or _default_output(f"{mesh.stem}_sdf", sdf_container)
+    fmt = fmt or ("r32f" if output.suffix.lower() == ".vdb" else "r16f")
     options = SdfOptions(resolution=resolution if resolution is not None else 64, voxel_size=voxel_size,
                          padding=padding, format=fmt, sign=sign, container=sdf_container,
-                         max_voxels=max_voxels, device=device, max_memory=max_memory)
+                         max_voxels=max_voxels, device=device, max_memory=max_memory, band=band)
     with _progress(quiet, "sdf", unit="brick") as progress:
         result = _run(lambda: bake_sdf(mesh, output, options, progress))
-    if not quiet:
+    if not quiet and result.volume is None:  # .vdb
+        m = result.manifest
+        click.echo(f"{result.path}: level set '{m['grid_name']}', {m['active_voxels']:,} active voxels in "
+                   f"{m['leaves']:,} leaves, band {m['band_voxels']:g} voxels of {result.grid.voxel_size:.6g}, {fmt}, "
+                   f"sign {sign}, range [{m['min_value']:.6g}, {m['max_value']:.6g}]")
+    elif not quiet:
         nx, ny, nz = result.grid.dims
         click.echo(f"{result.path}: {nx} x {ny} x {nz} voxels of {result.grid.voxel_size:.6g}, {fmt}, "
                    f"sign {sign}, range [{result.manifest['min_value']:.6g}, {result.manifest['max_value']:.6g}]")

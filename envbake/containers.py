@@ -20,7 +20,8 @@ from .fileio import write_json
 from .options import CONTAINERS, check_choice
 from .texture import Texture, TextureFile
 
-_EXTENSIONS = {".ktx2": "ktx2", ".dds": "dds", ".exr": "exr", ".ktx": "ktx1", ".raw": "raw", ".bin": "raw"}
+_EXTENSIONS = {".ktx2": "ktx2", ".dds": "dds", ".exr": "exr", ".ktx": "ktx1", ".raw": "raw", ".bin": "raw",
+               ".vdb": "vdb"}
 
 CONVENTIONS = {
     "world": "right-handed, +Y up (glTF)",

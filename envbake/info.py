@@ -1,4 +1,4 @@
-"""info: describe a texture file (KTX2, KTX1, DDS, EXR) — what `envbake info` prints.
+"""info: describe a texture file (KTX2, KTX1, DDS, EXR) or an OpenVDB file — what `envbake info` prints.
 
     report = describe_file("sky.ktx2")   # dict, JSON-ready
 """
@@ -13,12 +13,25 @@ from . import containers
 
 def describe_file(path) -> dict:
     """Container facts plus per-level min/max/mean per channel (of the finite texels) and the count
-    of NaN or infinite ones. Raises InputError for invalid files."""
+    of NaN or infinite ones (an OpenVDB file: envbake.vdb_read's report of its grids). Raises
+    InputError for invalid files."""
+    if _is_vdb(path):
+        from . import vdb_read
+        return vdb_read.describe(path)
     data = containers.read(path)
     report = {"file": str(path), **{k: _jsonable(v) for k, v in data.facts().items()}}
     report["level_count"] = len(data.levels)
     report["level_stats"] = [_stats(i, level) for i, level in enumerate(data.levels)]
     return report
+
+
+def _is_vdb(path) -> bool:
+    from .vdb import MAGIC
+    try:
+        with open(path, "rb") as f:
+            return f.read(8) == MAGIC.to_bytes(8, "little")
+    except OSError:
+        return False  # containers.read names the file and the reason
 
 
 def _stats(index: int, level: np.ndarray) -> dict:
@@ -50,6 +63,9 @@ def _jsonable(value):
 
 def format_text(report: dict) -> str:
     """Human-readable lines for a report from describe_file()."""
+    if report.get("container") == "vdb":
+        from . import vdb_read
+        return vdb_read.format_text(report)
     dims = f"{report.get('width')}x{report.get('height')}"
     if report.get("depth"):
         dims += f"x{report['depth']}"

@@ -24,7 +24,7 @@ GEOMETRIES = ("correlated", "schlick")  # lut masking-shadowing terms
 LUT_FORMATS = ("rg16f", "rg32f")
 SDF_FORMATS = ("r16f", "r32f", "r8")
 SIGN_METHODS = ("winding", "parity", "none")
-SDF_CONTAINERS = ("ktx2", "dds", "raw")
+SDF_CONTAINERS = ("ktx2", "dds", "raw", "vdb")  # vdb: an OpenVDB level set (envbake.vdb)
 SDF_MAX_BAND = 32.0  # voxels: a wider band is a dense volume
 SDF_MAX_MIPS = 8
 
@@ -243,11 +243,13 @@ class SdfOptions:
     padding: int = 2
     """P: empty voxels added on every side of the mesh's bounds."""
     format: str = "r16f"
-    """r16f, r32f, or r8 (a ±4-voxel band remapped to 0..1; scale and bias in the sidecar)."""
+    """r16f, r32f, or r8 (a ±4-voxel band remapped to 0..1; scale and bias in the sidecar); a .vdb
+    holds r32f (float) or r16f (OpenVDB's half floats); the CLI's default for a .vdb is r32f."""
     sign: str = "winding"
     """winding (generalised winding number, robust to holes), parity (ray crossings) or none."""
     container: str | None = None
-    """ktx2, dds or raw (little-endian array); default: from the output's extension (else ktx2)."""
+    """ktx2, dds, raw (little-endian array) or vdb (OpenVDB level set); default: from the output's
+    extension (else ktx2)."""
     max_voxels: int = 512 ** 3
     """Refuse grids with more voxels than this (an OptionError naming the memory needed)."""
     beta: float = 2.0

@@ -79,10 +79,14 @@ class SdfResult:
 
 
 def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = None) -> SdfResult:
-    """Load `mesh_path`, bake its signed distance volume and write it to `output` plus `output`.json."""
+    """Load `mesh_path`, bake its signed distance volume and write it to `output` plus `output`.json
+    (a .vdb output: an OpenVDB level set of the band, envbake.vdb; its result has no volume)."""
     check_options(options)
     stage = STAGES["sdf"]
     container = container_for(output, options.container, SDF_CONTAINERS)
+    if container == "vdb":  # an OpenVDB level set: the band only (envbake.vdb)
+        from .vdb import sdf_vdb
+        return sdf_vdb(mesh_path, output, options, progress)
     mesh = open_input(stage, mesh_path, options, [output, sidecar_path(output)], container)
     grid = grid_for(mesh, options)  # a grid too large is refused before the mesh is reported
     check_memory(stage, MeshExtent(np.array([grid.bounds_min, grid.bounds_max]), len(mesh.faces)), options,
@@ -118,10 +122,7 @@ def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progres
         "min_value": float(volume.min()),
         "max_value": float(volume.max()),
         "sample_position": "origin + (index + 0.5) * voxel_size; x fastest, then y, then z",
-        "mesh": {"source": Path(str(mesh_path)).name if not isinstance(mesh_path, Mesh) else None,
-                 "triangles": report["triangles"], "watertight": report["watertight"],
-                 "winding_consistent": report["winding_consistent"],
-                 "degenerate_skipped": report["degenerate_skipped"], "open_edges": report["open_edges"]},
+        "mesh": _mesh_record(mesh_path, report),
     }
     path = Path(output)
     if container == "raw":
@@ -135,6 +136,13 @@ def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progres
         texture = Texture("3d", [encoded[..., None]], options.format)
         containers.write(path, texture, container=container, manifest=manifest)
     return SdfResult(path, volume, grid, manifest)
+
+
+def _mesh_record(mesh_path, report: dict) -> dict:
+    return {"source": Path(str(mesh_path)).name if not isinstance(mesh_path, Mesh) else None,
+            "triangles": report["triangles"], "watertight": report["watertight"],
+            "winding_consistent": report["winding_consistent"],
+            "degenerate_skipped": report["degenerate_skipped"], "open_edges": report["open_edges"]}
 
 
 def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = None, grid: Grid | None = None,

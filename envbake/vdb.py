@@ -28,7 +28,7 @@ import numpy as np
 
 from . import __version__
 from .band import Band
-from .fileio import write_bytes
+from .fileio import write_bytes, write_json
 
 MAGIC = 0x56444220          # " BDV" as a little-endian int64
 FILE_VERSION = 224          # OPENVDB_FILE_VERSION_MULTIPASS_IO: node-mask compression, per-grid flags
@@ -46,6 +46,58 @@ ZIP_LEVEL = 6               # zlib's default, OpenVDB's ZIP_COMPRESSION_LEVEL
 ZIP_BATCH = 2048            # leaves a thread compresses at a time (zlib lets go of the GIL)
 
 OUTSIDE, INSIDE, CHILD = 0, 1, 2   # what a node's table entry holds
+DEFAULT_BAND = 3.0          # voxels: OpenVDB's LEVEL_SET_HALF_WIDTH
+FORMATS = {"r32f": False, "r16f": True}   # --format -> half floats (OpenVDB's saveFloatAsHalf)
+
+
+def sdf_vdb(mesh_path, output, options, progress=None):
+    """`envbake sdf mesh -o NAME.vdb`: the mesh's band as a level set, plus NAME.vdb.json. The
+    grid's padding is at least the band, so that no band voxel lies beyond it."""
+    import dataclasses
+
+    from . import band as bands
+    from .containers import sidecar_path
+    from .errors import OptionError
+    from .sdf import MeshExtent, SdfResult, _mesh_record, bake, grid_for
+    from .stages import STAGES, check_memory, open_input
+
+    if options.format not in FORMATS:
+        raise OptionError(f"a .vdb holds --format r32f (float) or r16f (half float), not {options.format}")
+    half_width = DEFAULT_BAND if options.band is None else float(options.band)
+    options = dataclasses.replace(options, padding=max(options.padding, int(np.ceil(half_width))))
+    stage, path = STAGES["sdf"], Path(output)
+    mesh = open_input(stage, mesh_path, options, [path, sidecar_path(path)], "vdb")
+    grid = grid_for(mesh, options)
+    check_memory(stage, MeshExtent(np.array([grid.bounds_min, grid.bounds_max]), len(mesh.faces)), options,
+                 "vdb", mesh.name)
+    grid = dataclasses.replace(grid, dims=bands.padded_dims(grid.dims, LEAF, LEAF))
+    bake_band = getattr(bands, "bake_band", None)
+    if bake_band is not None:
+        band = bake_band(mesh, options, grid=grid, half_width=half_width, stride=LEAF, progress=progress)
+    else:  # until the band alone is baked: cut from the dense volume
+        band = bands.from_dense(bake(mesh, options, progress, grid)[0], grid, half_width, LEAF, LEAF)
+    name = Path(str(mesh_path)).stem if isinstance(mesh_path, (str, Path)) else "surface"
+    half = FORMATS[options.format]
+    chunks = encode(band, name, {"envbake_sign_method": options.sign}, half)
+    write_bytes(path, chunks)
+    active = np.abs(band.values) < np.float32(band.limit())
+    values = band.values[active]
+    manifest = {
+        "kind": "sdf", "container": "vdb", "file": path.name, "grid_name": name, "grid_class": "level set",
+        "tree": TREE_TYPE, "value_type": "half float" if half else "float", "format": options.format,
+        "dims": list(grid.dims), "origin": list(grid.origin), "voxel_size": grid.voxel_size,
+        "bounds_min": list(grid.bounds_min), "bounds_max": list(grid.bounds_max), "units": "mesh units",
+        "band_voxels": half_width, "background": float(np.float32(band.limit())),
+        "active_voxels": int(active.sum()), "leaves": len(band.coords),
+        "negative_inside": options.sign != "none", "sign_method": options.sign,
+        "min_value": float(values.min()) if values.size else 0.0,
+        "max_value": float(values.max()) if values.size else 0.0,
+        "index_to_world": "world = index * voxel_size + origin + voxel_size / 2: index (i, j, k) is envbake's "
+                          "voxel (i, j, k), its centre",
+        "mesh": _mesh_record(mesh_path, mesh.report),
+    }
+    write_json(sidecar_path(path), {"envbake_version": __version__, **manifest})
+    return SdfResult(path, None, grid, manifest)
 
 
 def write(path, band: Band, name: str = "surface", metadata: dict | None = None, half: bool = False) -> Path:
@@ -242,7 +294,7 @@ def _reduce(states: np.ndarray, n: int) -> np.ndarray:
     return np.where(outside, np.int8(OUTSIDE), np.where(inside, np.int8(INSIDE), np.int8(CHILD)))
 
 
-def _node_table(states: np.ndarray) -> tuple[bytes, np.ndarray]:
+def _node_table(states: np.ndarray, half: bool) -> tuple[bytes, np.ndarray]:
     """An internal node's child mask, value mask (no active tiles), and values (every tile inactive:
     +background or -background; only the metadata byte and a selection mask say which); and the
     table (x slowest, z fastest) it was made of. `states`: the node's entries, (z, y, x)."""
@@ -255,7 +307,8 @@ def _node_table(states: np.ndarray) -> tuple[bytes, np.ndarray]:
         out += [bytes((MASK_AND_NO_INACTIVE_VALS,)), np.packbits(table == OUTSIDE, bitorder="little").tobytes()]
     else:
         out.append(bytes((NO_MASK_AND_MINUS_BG if has_in else NO_MASK_OR_INACTIVE_VALS,)))
-    out.append(struct.pack("<q", 0))  # no active values: io::zipToStream of zero bytes
+    if not half:  # no active values: io::zipToStream of zero bytes (HalfWriter writes nothing)
+        out.append(struct.pack("<q", 0))
     return b"".join(out), table
 
 
@@ -272,21 +325,21 @@ def _root_topology(tables: _Tables, leaves: _Leaves, background: np.float32, hal
     done = 0
     for xyz in children:
         out.append(struct.pack("<3i", *(c << up for c in xyz)))
-        done = _upper_topology(tables, leaves, xyz, out, done)
+        done = _upper_topology(tables, leaves, xyz, out, done, half)
     assert done == len(leaves.origins), (done, len(leaves.origins))
     return out
 
 
-def _upper_topology(tables: _Tables, leaves: _Leaves, xyz, out: list, done: int) -> int:
+def _upper_topology(tables: _Tables, leaves: _Leaves, xyz, out: list, done: int, half: bool) -> int:
     """An upper internal node's table, then each of its lower nodes' tables and leaf masks; `done`:
     leaves written before it. Returns the leaves written after it."""
     n4, n5 = 1 << LOG2[1], 1 << LOG2[2]
     x, y, z = xyz
-    node, table = _node_table(tables.lower[z * n5:(z + 1) * n5, y * n5:(y + 1) * n5, x * n5:(x + 1) * n5])
+    node, table = _node_table(_cube(tables.lower, (x, y, z), n5), half)
     out.append(node)
     for slot in np.flatnonzero(table == CHILD).tolist():
         lx, ly, lz = x * n5 + (slot >> 2 * LOG2[2]), y * n5 + ((slot >> LOG2[2]) & (n5 - 1)), z * n5 + (slot & (n5 - 1))
-        node, sub = _node_table(tables.blocks[lz * n4:(lz + 1) * n4, ly * n4:(ly + 1) * n4, lx * n4:(lx + 1) * n4])
+        node, sub = _node_table(_cube(tables.blocks, (lx, ly, lz), n4), half)
         slots = np.flatnonzero(sub == CHILD)
         expect = np.stack([lx * n4 + (slots >> 2 * LOG2[1]), ly * n4 + ((slots >> LOG2[1]) & (n4 - 1)),
                            lz * n4 + (slots & (n4 - 1))], axis=1) * LEAF
@@ -295,3 +348,9 @@ def _upper_topology(tables: _Tables, leaves: _Leaves, xyz, out: list, done: int)
         out.append(node + leaves.masks[done:done + len(slots)].tobytes())
         done += len(slots)
     return done
+
+
+def _cube(states: np.ndarray, xyz, n: int) -> np.ndarray:
+    """The n^3 entries (z, y, x) of node `xyz` (x, y, z) in `states`."""
+    x, y, z = xyz
+    return states[z * n:(z + 1) * n, y * n:(y + 1) * n, x * n:(x + 1) * n]
