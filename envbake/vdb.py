@@ -12,8 +12,10 @@ tiles, as OpenVDB's level set tools leave them. Index space puts voxel centres a
 coordinates: envbake's voxel (i, j, k) is index (i, j, k), and the transform (a uniform scale by the
 voxel size, translated by origin + h / 2) maps it to the voxel's centre. Values are stored as
 OpenVDB does (active values only, with a bit mask choosing -background or +background for the
-others), each node's values zlib-compressed, so the file is no larger than OpenVDB's own (which
-uses Blosc-LZ4 for level sets). The UUID is a digest of the grid: the same band gives the same bytes.
+others), each leaf's values in a Blosc buffer as OpenVDB writes level sets, byte-shuffled but
+Zstandard-compressed where OpenVDB uses LZ4 (envbake.blosc; c-blosc decodes either), so the file is
+smaller than OpenVDB's own; codec="zip" gives zlib instead, which every OpenVDB build reads. The
+UUID is a digest of the grid: the same band gives the same bytes.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from . import __version__, blosc
 from .band import Band
 from .fileio import write_bytes, write_json
 
@@ -37,13 +39,15 @@ TREE_TYPE = "Tree_float_5_4_3"
 HALF_SUFFIX = "_HalfFloat"
 MAP_TYPE = "UniformScaleTranslateMap"
 COMPRESS_ZIP, COMPRESS_ACTIVE_MASK, COMPRESS_BLOSC = 0x1, 0x2, 0x4
-COMPRESSION = COMPRESS_ZIP | COMPRESS_ACTIVE_MASK
+# file_compression metadata of each codec's flags (io::compressionToString)
+CODECS = {"blosc": (COMPRESS_BLOSC | COMPRESS_ACTIVE_MASK, "blosc + active values"),
+          "zip": (COMPRESS_ZIP | COMPRESS_ACTIVE_MASK, "zip + active values")}
 # per node, what its inactive values are (io::writeCompressedValues' metadata byte)
 NO_MASK_OR_INACTIVE_VALS, NO_MASK_AND_MINUS_BG, MASK_AND_NO_INACTIVE_VALS = 0, 1, 3
 LOG2 = (3, 4, 5)            # leaf, lower internal, upper internal node: log2 of their children per axis
 LEAF = 8                    # voxels per leaf edge
 ZIP_LEVEL = 6               # zlib's default, OpenVDB's ZIP_COMPRESSION_LEVEL
-ZIP_BATCH = 2048            # leaves a thread compresses at a time (zlib lets go of the GIL)
+BATCH = 2048                # leaves a thread compresses at a time (zlib and zstd let go of the GIL)
 
 OUTSIDE, INSIDE, CHILD = 0, 1, 2   # what a node's table entry holds
 DEFAULT_BAND = 3.0          # voxels: OpenVDB's LEVEL_SET_HALF_WIDTH
@@ -100,15 +104,18 @@ def sdf_vdb(mesh_path, output, options, progress=None):
     return SdfResult(path, None, grid, manifest)
 
 
-def write(path, band: Band, name: str = "surface", metadata: dict | None = None, half: bool = False) -> Path:
+def write(path, band: Band, name: str = "surface", metadata: dict | None = None, half: bool = False,
+          codec: str = "blosc") -> Path:
     """Write `band` (stride 8, size 8: OpenVDB leaves) to `path` as a level set grid `name`,
     atomically. `metadata`: extra grid metadata (str, bool, int, float, or 3-tuples of floats or
-    ints). `half`: store values as half floats (OpenVDB's saveFloatAsHalf)."""
-    return write_bytes(path, encode(band, name, metadata, half))
+    ints). `half`: store values as half floats (OpenVDB's saveFloatAsHalf). `codec`: blosc or zip."""
+    return write_bytes(path, encode(band, name, metadata, half, codec))
 
 
-def encode(band: Band, name: str = "surface", metadata: dict | None = None, half: bool = False) -> list[bytes]:
+def encode(band: Band, name: str = "surface", metadata: dict | None = None, half: bool = False,
+           codec: str = "blosc") -> list[bytes]:
     """The .vdb file's bytes, as chunks in order."""
+    flags, flags_text = CODECS[codec]
     if band.stride != LEAF or band.size != LEAF:
         raise ValueError(f"OpenVDB leaves are blocks of stride and size 8, not {band.stride} and {band.size}")
     h = float(band.grid.voxel_size)
@@ -116,13 +123,13 @@ def encode(band: Band, name: str = "surface", metadata: dict | None = None, half
     leaves = _Leaves(band, background, half)
     tables = _Tables(band, leaves)
     topology = [struct.pack("<i", 1), *_root_topology(tables, leaves, background, half)]
-    buffers = leaves.buffers()
+    buffers = leaves.buffers(codec)
     meta = {"class": "level set", "creator": f"envbake {__version__}", "name": name,
-            "file_compression": "zip + active values", "file_voxel_count": int(leaves.active_count),
+            "file_compression": flags_text, "file_voxel_count": int(leaves.active_count),
             **({"is_saved_as_half_float": True} if half else {}), **(metadata or {})}
     if leaves.active_count:
         meta["file_bbox_min"], meta["file_bbox_max"] = leaves.bbox()
-    grid_head = struct.pack("<I", COMPRESSION) + _meta_map(meta) + _transform(band.grid.origin, h)
+    grid_head = struct.pack("<I", flags) + _meta_map(meta) + _transform(band.grid.origin, h)
     body = [grid_head, *topology]
     block_offset = sum(map(len, body))
     body += buffers
@@ -222,18 +229,20 @@ class _Leaves:
             hi.append(int((self.origins[used, axis] + last[used]).max()))
         return tuple(lo), tuple(hi)
 
-    def buffers(self) -> list[bytes]:
+    def buffers(self, codec: str) -> list[bytes]:
         """Per leaf: its value mask, the metadata byte, the inside/outside mask where both occur,
-        and its active values, zlib-compressed (OpenVDB's LeafNode::writeBuffers)."""
+        and its active values, compressed (OpenVDB's LeafNode::writeBuffers)."""
         data = self.values[self.active]                                     # every leaf's, in order
         data = data.astype(np.float16 if self.half else np.float32)
         ends = np.cumsum(self.counts) * data.itemsize
         raw = data.tobytes()
         starts = np.concatenate([[0], ends[:-1]])
         spans = list(zip(starts.tolist(), ends.tolist()))
-        batches = [spans[i:i + ZIP_BATCH] for i in range(0, len(spans), ZIP_BATCH)]
+        batches = [spans[i:i + BATCH] for i in range(0, len(spans), BATCH)]
+        pack = _zip if codec == "zip" else _blosc
         with ThreadPoolExecutor(max_workers=2) as pool:
-            zipped = [z for batch in pool.map(lambda b: [_zip(raw[s:e]) for s, e in b], batches) for z in batch]
+            zipped = [z for batch in pool.map(lambda b: [pack(raw[s:e], data.itemsize) for s, e in b], batches)
+                      for z in batch]
         selection = np.packbits(self.outside, axis=1, bitorder="little")
         out = []
         for i, blob in enumerate(zipped):
@@ -245,7 +254,15 @@ class _Leaves:
         return out
 
 
-def _zip(raw: bytes) -> bytes:
+def _blosc(raw: bytes, typesize: int) -> bytes:
+    """io::bloscToStream: the size and the Blosc buffer, or minus the size and the bytes as they are."""
+    frame = blosc.compress(raw, typesize)
+    if frame is None:
+        return struct.pack("<q", -len(raw)) + raw
+    return struct.pack("<q", len(frame)) + frame
+
+
+def _zip(raw: bytes, typesize: int) -> bytes:
     """io::zipToStream: the compressed size and bytes, or minus the size and the bytes as they are
     when zlib does not make them smaller."""
     packed = zlib.compress(raw, ZIP_LEVEL)

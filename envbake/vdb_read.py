@@ -5,9 +5,9 @@ background, active voxels and tiles, bounds and the range of the active values.
 
 Reads file format 222 .. 224 (OpenVDB 3 to 12) as envbake.vdb writes it and as OpenVDB does (the
 layout: docs/formats.md). Trees of float and double values with OpenVDB's 5-4-3 configuration are
-walked node by node; other grids are described by their metadata and transform. Values compressed
-with Blosc are skipped (their sizes are stored), so such a grid's value range is not reported; its
-topology is. Every length, count and offset is checked against the bytes there are: a corrupt file
+walked node by node; other grids are described by their metadata and transform. Values in Blosc
+buffers of a codec other than zlib or Zstandard (OpenVDB's own use LZ4) are skipped (their sizes are
+stored), so such a grid's value range is not reported; its topology is. Every length, count and offset is checked against the bytes there are: a corrupt file
 is an InputError naming it, never a crash, a hang or an allocation the file does not back.
 """
 
@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import blosc
 from .containers import read_bytes
 from .errors import InputError
 from .vdb import COMPRESS_ACTIVE_MASK, COMPRESS_BLOSC, COMPRESS_ZIP, HALF_SUFFIX, MAGIC
@@ -320,8 +321,12 @@ class _Tree:
             return s.take(nbytes, "a node's values")
         packed = s.take(size, "a node's compressed values")
         if self.compression & COMPRESS_BLOSC:
-            self.unread += 1
-            return None
+            try:
+                out = blosc.decompress(packed, nbytes)
+            except ValueError as exc:
+                s.fail(str(exc))
+            self.unread += out is None
+            return out
         try:
             out = zlib.decompressobj().decompress(packed, nbytes)
         except zlib.error as exc:
@@ -348,7 +353,7 @@ class _Tree:
         if self.low <= self.high:
             out["value_range"] = [self.low, self.high]
         if self.unread:
-            out["values_not_read"] = f"{self.unread} Blosc-compressed nodes (envbake inflates zip only)"
+            out["values_not_read"] = f"{self.unread} nodes in a Blosc codec envbake does not inflate (zlib and zstd only)"
         if self.non_finite:
             out["non_finite_values"] = self.non_finite
         return out

@@ -163,6 +163,19 @@ def test_half_floats(baked, tmp_path):
     assert path.stat().st_size < 0.75 * out.stat().st_size
 
 
+@needs_pyopenvdb
+def test_zip_codec(baked, tmp_path):
+    """codec="zip": zlib, which every OpenVDB build reads."""
+    out, grid, volume, name = baked
+    path = vdb.write(tmp_path / "zip.vdb", bands.from_dense(volume, grid, 3.0, 8), name=name, codec="zip")
+    info, got = probe(tmp_path, path, name, dense=list(grid.dims))
+    limit = np.float32(3 * grid.voxel_size)
+    dense = got["dense"].transpose(2, 1, 0)
+    assert np.array_equal(dense, np.where(np.abs(volume) < limit, volume, np.where(volume < 0, -limit, limit)))
+    assert info["metadata"]["file_compression"] == "zip + active values"
+    assert vdb_read.describe(path)["grids"][0]["value_range"] == pytest.approx(info["min_max"])
+
+
 def test_same_bytes_twice(baked, tmp_path):
     out, grid, volume, name = baked
     band = bands.from_dense(volume, grid, 3.0, 8)
