@@ -90,7 +90,7 @@ def _grid(s: _Stream, offsets: bool) -> dict:
     if offsets:
         start, _, end = s.unpack("<3q", "a grid's offsets")
         if not (s.pos <= start <= end <= len(s.data)):
-            s.fail(f"grid '{name}' has offsets {start} .. {end} outside the file")
+            s.fail(f"grid {_quote(name)} has offsets {start} .. {end} outside the file")
         s.pos = start
     half = kind.endswith(HALF_SUFFIX)
     tree = kind[:-len(HALF_SUFFIX)] if half else kind
@@ -108,10 +108,15 @@ def _grid(s: _Stream, offsets: bool) -> dict:
     else:
         grid["tree"] = "not read (envbake walks float and double 5-4-3 trees)"
         if end is None:
-            s.fail(f"grid '{name}' of type {tree} without offsets cannot be skipped")
+            s.fail(f"grid {_quote(name)} of type {_quote(tree)} without offsets cannot be skipped")
     if end is not None:
         s.pos = end
     return grid
+
+
+def _quote(text: str) -> str:
+    """A name read from the file, for a one-line message: escaped, and cut to 40 characters."""
+    return ascii(text[:40]) + ("..." if len(text) > 40 else "")
 
 
 def _flags(c: int) -> str:
@@ -129,7 +134,7 @@ def _meta_map(s: _Stream) -> dict:
         key = s.string("a metadata name")
         kind = s.string("a metadata type")
         (size,) = s.unpack("<I", "a metadata size")
-        raw = s.take(size, f"metadata '{key}'")
+        raw = s.take(size, f"metadata {_quote(key)}")
         out[key] = _meta_value(kind, raw)
     return out
 
@@ -157,7 +162,7 @@ def _transform(s: _Stream) -> dict:
     index-to-world matrix, row vectors as OpenVDB's (world = [i j k 1] M)."""
     kind = s.string("the transform's map type")
     if kind not in MAPS:
-        s.fail(f"transform map '{kind}' is not one envbake reads")
+        s.fail(f"transform map {_quote(kind)} is not one envbake reads")
     d = np.array(s.unpack(f"<{MAPS[kind]}d", f"the {kind}"), np.float64)
     if kind in ("AffineMap", "UnitaryMap"):
         m = d.reshape(4, 4)

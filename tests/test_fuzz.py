@@ -1,5 +1,5 @@
-"""Fuzzing the formats envbake parses itself (issue 15, point 7): the KTX2, KTX1 and DDS readers
-behind `envbake info`, the plain OBJ reader, the sidecars and manifest.json that `preview` reads,
+"""Fuzzing the formats envbake parses itself (issue 15, point 7): the KTX2, KTX1, DDS and OpenVDB
+readers behind `envbake info`, the plain OBJ reader, the sidecars and manifest.json that `preview` reads,
 and the build manifest (TOML) with its state file (.envbake-build.json).
 
 Each fuzzer mutates valid seed files with random.Random seeded by its name (so every run feeds the
@@ -646,6 +646,80 @@ def _preview_check(seed: Seed):
     json.loads(out.with_suffix(".json").read_text(), parse_constant=no_constant)
 
 
+def _vdb_band(half_width: float = 3.0):
+    """A small band (a sphere, distances from numpy) with leaves, inside leaf tiles and both signs."""
+    from envbake import band
+    from envbake.sdf import Grid
+
+    n = 32
+    grid = Grid((n, n, n), (-1.0, -1.0, -1.0), 2.0 / n, (-1.0,) * 3, (1.0,) * 3)
+    i = (np.arange(n) + 0.5) * grid.voxel_size - 1.0
+    z, y, x = np.meshgrid(i, i, i, indexing="ij")
+    volume = (np.sqrt(x * x + y * y + z * z) - 0.7).astype(np.float32)
+    return band.from_dense(volume, grid, half_width, 8)
+
+
+def _vdb_fields(data: bytes) -> list:
+    """The header's and the first grid's counts, sizes and offsets (the layout of envbake.vdb), as
+    unsigned fields (the mutator's values wrap)."""
+    fields = [("file version", 8, "<I"), ("library major", 12, "<I"), ("has grid offsets", 20, "<B"),
+              ("file metadata count", 57, "<I"), ("grid count", 61, "<I"), ("grid name length", 65, "<I")]
+    pos = 65
+    for what in ("grid name", "grid type", "instance parent"):
+        (n,) = struct.unpack_from("<I", data, pos)
+        fields.append((f"{what} length", pos, "<I"))
+        pos += 4 + n
+    fields += [("grid offset", pos, "<Q"), ("block offset", pos + 8, "<Q"), ("end offset", pos + 16, "<Q")]
+    (grid_pos,) = struct.unpack_from("<q", data, pos)
+    fields += [("compression flags", grid_pos, "<I"), ("grid metadata count", grid_pos + 4, "<I"),
+               ("first metadata name length", grid_pos + 8, "<I")]
+    at = data.find(b"UniformScaleTranslateMap")
+    if at > 0:
+        root = at + 24 + 18 * 8
+        fields += [("map type length", at - 4, "<I"), ("buffer count", root, "<I"),
+                   ("root tiles", root + 8, "<I"), ("root children", root + 12, "<I"),
+                   ("upper node origin x", root + 16, "<I"), ("upper node metadata byte", root + 28 + 8192, "<B")]
+    (block_pos,) = struct.unpack_from("<q", data, pos + 8)
+    fields += [("first leaf metadata byte", block_pos + 64, "<B"), ("first leaf value size", block_pos + 65, "<Q"),
+               ("first Blosc header", block_pos + 73, "<I"), ("first Blosc bytes", block_pos + 77, "<I"),
+               ("first Blosc block size", block_pos + 81, "<I"), ("first Blosc stream size", block_pos + 93, "<I")]
+    return fields
+
+
+def _vdb_seeds(tmp: Path) -> list[Seed]:
+    from envbake import vdb
+
+    seeds = []
+    for name, kwargs in (("blosc", {}), ("zip", {"codec": "zip"}), ("half", {"half": True}),
+                         ("blosc band 1.5", {"half_width": 1.5})):
+        half_width = kwargs.pop("half_width", 3.0)
+        data = b"".join(vdb.encode(_vdb_band(half_width), "sphere", **kwargs))
+        seeds.append(Seed(name, data, tmp / "case.vdb", _vdb_fields(data)))
+    return seeds
+
+
+def _vdb_check(seed: Seed):
+    """`envbake info` of a .vdb: strict JSON, text that renders, and counts that agree with one
+    another (no more active voxels than the leaves and active tiles hold, bounds that contain them)."""
+    from envbake import info
+
+    report = info.describe_file(seed.path)
+    json.dumps(report, allow_nan=False)
+    info.format_text(report)
+    assert report["container"] == "vdb"
+    for grid in report["grids"]:
+        if "active_voxels" not in grid:
+            continue
+        assert 0 <= grid["active_voxels"] <= 512 * grid["leaf_nodes"] + grid["active_tiles"] * 4096 ** 3
+        if grid["index_bbox"] is not None:
+            lo, hi = np.array(grid["index_bbox"], np.int64)
+            assert np.all(lo <= hi) and grid["active_voxels"] <= np.prod(hi - lo + 1)
+        else:
+            assert grid["active_voxels"] == 0
+        if grid["value_range"] is not None:
+            assert grid["value_range"][0] <= grid["value_range"][1]
+
+
 # name -> (seed maker, check, cases). Each count reaches, with room to spare, the first case that
 # hits each defect the fuzzers found in the code before its fix (docs/testing.md lists them); a long
 # run takes --fuzz-cases N.
@@ -657,6 +731,7 @@ FUZZERS = {
     "manifest": (_manifest_seeds, _manifest_check, 400),
     "state": (_state_seeds, _state_check, 600),
     "preview": (_preview_seeds, _preview_check, 200),
+    "vdb": (_vdb_seeds, _vdb_check, 400),
 }
 
 
