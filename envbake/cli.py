@@ -243,13 +243,14 @@ def devices():
 def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_container, max_voxels, band,
                 max_memory, device, quiet):
     """Triangle mesh → 3D signed distance volume (negative inside)."""
+    from .options import sdf_format_for
     from .sdf import SdfOptions, sdf as bake_sdf
 
     _quiet(quiet)
     if resolution is not None and voxel_size is not None:
         raise click.UsageError("give --resolution or --voxel-size, not both")
     output = output or _default_output(f"{mesh.stem}_sdf", sdf_container)
-    fmt = fmt or ("r32f" if output.suffix.lower() == ".vdb" else "r16f")
+    fmt = fmt or sdf_format_for(output)
     options = SdfOptions(resolution=resolution if resolution is not None else 64, voxel_size=voxel_size,
                          padding=padding, format=fmt, sign=sign, container=sdf_container,
                          max_voxels=max_voxels, device=device, max_memory=max_memory, band=band)

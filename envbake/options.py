@@ -244,7 +244,8 @@ class SdfOptions:
     """P: empty voxels added on every side of the mesh's bounds."""
     format: str = "r16f"
     """r16f, r32f, or r8 (a ±4-voxel band remapped to 0..1; scale and bias in the sidecar); a .vdb
-    holds r32f (float) or r16f (OpenVDB's half floats); the CLI's default for a .vdb is r32f."""
+    holds r32f (float) or r16f (OpenVDB's half floats); without --format the CLI and build manifests
+    give a .vdb r32f (sdf_format_for)."""
     sign: str = "winding"
     """winding (generalised winding number, robust to holes), parity (ray crossings) or none."""
     container: str | None = None
@@ -268,6 +269,12 @@ class SdfOptions:
 
 
 SDF_DEFAULTS = SdfOptions()
+
+
+def sdf_format_for(output) -> str:
+    """The --format an sdf output gets when none is given: r32f for a .vdb (OpenVDB's FloatGrid;
+    r16f there means half floats), else r16f. The CLI and build manifests both ask."""
+    return "r32f" if str(output).lower().endswith(".vdb") else SDF_DEFAULTS.format
 
 
 def check_sdf(options: SdfOptions) -> None:

@@ -232,6 +232,20 @@ def test_info_reads_openvdb_files(tmp_path):
         assert g["transform"]["voxel_size"] == [0.25] * 3
 
 
+def test_build_manifest(tmp_path):
+    """A manifest's .vdb is float unless it says --format r16f, as on the command line."""
+    shutil.copyfile(meshes.obj_path("spot", tmp_path), tmp_path / "spot.obj")
+    (tmp_path / "envbake.toml").write_text(
+        '[[bake]]\nkind = "sdf"\ninputs = ["spot.obj"]\noutput = "out/{stem}.vdb"\nresolution = 24\n\n'
+        '[[bake]]\nkind = "sdf"\ninputs = ["spot.obj"]\noutput = "out/{stem}_half.vdb"\nresolution = 24\n'
+        'format = "r16f"\n')
+    run_cli("build", tmp_path / "envbake.toml", "-q", check=0, cwd=tmp_path)
+    float_grid = vdb_read.describe(tmp_path / "out" / "spot.vdb")["grids"][0]
+    half_grid = vdb_read.describe(tmp_path / "out" / "spot_half.vdb")["grids"][0]
+    assert not float_grid["half_float"] and half_grid["half_float"]
+    assert float_grid["active_voxels"] == half_grid["active_voxels"] > 0
+
+
 def test_refusals(tmp_path):
     obj = meshes.obj_path("spot", tmp_path)
     proc = run_cli("sdf", obj, "-o", tmp_path / "x.vdb", "--format", "r8", "-q")

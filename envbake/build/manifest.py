@@ -164,6 +164,8 @@ def _bake_jobs(root: Path, table: dict, where, line: int, device: str | None) ->
                             else f"{where()}: the bake has no kind (kinds: {known})")
     stage = KINDS[kind]
     options = _make_options(stage.options, kind, table, where, device)
+    if kind == "sdf" and "format" not in table and isinstance(table.get("output"), str):
+        options = dataclasses.replace(options, format=stage_options.sdf_format_for(table["output"]))
     try:
         stage.check(options)
     except OptionError as exc:
