@@ -25,7 +25,7 @@ SHUFFLE, MEMCPYED, BITSHUFFLE, DONT_SPLIT = 0x01, 0x02, 0x04, 0x10
 ZLIB, ZSTD = 3, 4
 CODEC_VERSION = 1           # every codec's format version in c-blosc 1.x
 MAX_SPLITS, MIN_SPLIT_BLOCK = 16, 128   # c-blosc splits a block by byte only for type sizes and blocks like these
-ZSTD_LEVEL = 9
+ZSTD_LEVEL = 5            # on the bunny's leaves: 9 and 12 shrink them < 1 % more, at 1.5 and 3 times the time
 
 _local = threading.local()
 
