@@ -20,7 +20,11 @@ def write_image(path, pixels: np.ndarray, fmt: str = "float"):
     h, w, c = pixels.shape
     out = oiio.ImageOutput.create(str(path))
     assert out is not None, oiio.geterror()
-    assert out.open(str(path), oiio.ImageSpec(w, h, c, fmt))
+    spec = oiio.ImageSpec(w, h, c, fmt)
+    # OpenImageIO stamps the time of writing otherwise: the same pixels written a second apart would
+    # be other bytes, another sha256 and so another build key (two projects' inputs must be alike)
+    spec.attribute("DateTime", "")  # as envbake.exr writes its own
+    assert out.open(str(path), spec)
     assert out.write_image(np.ascontiguousarray(pixels))
     out.close()
     return path
