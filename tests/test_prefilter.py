@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from envbake import containers, cube, cubemap, hdri
-from envbake import prefilter as pf
+from envbake import prefilter as pf, prefilter_plan
 
 from .conftest import HDRI_DIR, REAL_HDRIS, run_cli
 from .reference import prefilter as ref
@@ -222,7 +222,7 @@ def test_fis_kernel_is_the_numpy_estimator(sunset, monkeypatch):
     chain = cubemap.bake(sunset, 32)
     split = pf.split_sun(chain[0])
     bare = pf.SunSplit(split.rest, split.sun_dir[:0], split.sun_rgb[:0], split.threshold)
-    monkeypatch.setattr(pf, "FIS_SAMPLE_COST", 0)  # force FIS on every level
+    monkeypatch.setattr(prefilter_plan, "FIS_SAMPLE_COST", 0)  # force FIS on every level
     got = pf.bake_specular(chain, "ggx", 5, 64, split=bare, method="fis")[1]  # level 1: 16-face, r = 0.25
     h, mips = pf.fis_samples("ggx", 0.25 ** 2, 64, 32)
     want = ref.fis_numpy(bare.rest_chain().levels, h, mips, 16)
