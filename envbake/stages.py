@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from . import memory, options as opts, presets
+from . import cost, memory, options as opts, presets
 
 
 @dataclass(frozen=True)
@@ -48,6 +48,7 @@ class Stage:
     input: str | None               # "hdri", "mesh", "bake" (a baked file) or None (lut): what it reads
     kernels: tuple[str, ...]        # kernel files compiled on a thread while the input is read
     estimate: Callable | None       # (subject, options, container) -> memory.Estimate
+    work: Callable | None           # (subject, options, container) -> {work: amount} (envbake.cost)
     sizing: Sizing | None
     containers: tuple[str, ...]     # containers the stage's -o may name
     presets: dict = field(default_factory=dict)     # --preset name -> presets.Preset
@@ -75,6 +76,15 @@ def _lut_estimate(subject, options, container):
     return memory.lut_estimate(options)
 
 
+def _lut_work(subject, options, container):
+    return cost.lut_terms(options)
+
+
+def _sdf_work(mesh, options, container):
+    """`mesh`: a cost.MeshScan (a mesh not yet read)."""
+    return cost.sdf_terms(mesh.dims(options), mesh.triangles)
+
+
 def _sdf_estimate(mesh, options, container):
     """`mesh`: anything with `triangles` and `dims(options)` (sdf.MeshExtent of a mesh read,
     memory.MeshBound of one not yet read)."""
@@ -85,21 +95,23 @@ def _sdf_estimate(mesh, options, container):
 STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("cubemap", opts.CubemapOptions, opts.check_cubemap, input="hdri",
           kernels=("hdri.cl", "cubemap.cl", "formats.cl"), estimate=memory.cubemap_estimate,
+          work=cost.cubemap_terms,
           sizing=Sizing("face_size", lambda o: 1, power_of_two=True), containers=opts.CONTAINERS,
           presets=presets.CUBEMAP_PRESETS, preset_decides=("format", "mips", "container", "zstd")),
     Stage("prefilter", opts.PrefilterOptions, opts.check_prefilter, input="hdri",
           kernels=("hdri.cl", "cubemap.cl", "prefilter.cl", "formats.cl"), estimate=memory.prefilter_estimate,
+          work=cost.prefilter_terms,
           sizing=Sizing("face_size", _prefilter_smallest, power_of_two=True), containers=opts.CONTAINERS,
           presets=presets.PRESETS,
           preset_decides=("levels", "format", "container", "irradiance", "skybox", "zstd")),
-    Stage("lut", opts.LutOptions, opts.check_lut, input=None, kernels=("lut.cl",), estimate=_lut_estimate,
+    Stage("lut", opts.LutOptions, opts.check_lut, input=None, kernels=("lut.cl",), estimate=_lut_estimate, work=_lut_work,
           sizing=Sizing("size", lambda o: 1), containers=opts.CONTAINERS),
     Stage("sdf", opts.SdfOptions, opts.check_sdf, input="mesh", kernels=("bvh.cl", "sdf.cl", "formats.cl"),
-          estimate=_sdf_estimate, sizing=Sizing("resolution", lambda o: 2 * o.padding + 1, also={"voxel_size": None}),
+          estimate=_sdf_estimate, work=_sdf_work, sizing=Sizing("resolution", lambda o: 2 * o.padding + 1, also={"voxel_size": None}),
           containers=opts.SDF_CONTAINERS),
     # reads what the others wrote (envbake.preview.identify) and draws it: no manifest kind
     Stage("preview", opts.PreviewOptions, opts.check_preview, input="bake", kernels=("preview.cl",),
-          estimate=None, sizing=None, containers=(), buildable=False),
+          estimate=None, work=None, sizing=None, containers=(), buildable=False),
 )}
 
 
@@ -162,21 +174,39 @@ def job_estimate(kind: str, inputs: list, output: str, options, root: Path) -> i
     """Bytes a build's bake is estimated to peak at, before it starts (envbake build's scheduling)."""
     stage = STAGES[kind]
     if stage.input == "hdri":
-        subject = memory.read_header(Path(root) / inputs[0])
-        if subject is None:
-            return 0  # the bake reports the file
-        if options.preset is not None:
-            container = stage.presets[options.preset].container
-        else:
-            from .containers import container_for
-            from .errors import EnvbakeError
-
-            try:
-                container = container_for(output, getattr(options, "container", None))
-            except EnvbakeError:
-                return 0
-        return stage.estimate(subject, options, container).total
+        found = _hdri_subject(stage, inputs, output, options, root)
+        return 0 if found is None else stage.estimate(found[0], options, found[1]).total
     if stage.input == "mesh":
         subject = memory.MeshBound(memory.mesh_triangles(Path(root) / inputs[0]))
         return stage.estimate(subject, options, None).total
     return stage.estimate(None, options, None).total
+
+
+def job_seconds(kind: str, inputs: list, output: str, options, root: Path) -> float | None:
+    """Seconds a build's bake is estimated to take, before it starts (envbake.cost: the order
+    `envbake build` starts bakes in); None where its input cannot be read (the bake reports it)."""
+    stage = STAGES[kind]
+    if stage.input == "hdri":
+        found = _hdri_subject(stage, inputs, output, options, root)
+        return None if found is None else cost.estimate(stage.work(found[0], options, found[1]), kind)
+    subject = cost.mesh_scan(Path(root) / inputs[0]) if stage.input == "mesh" else None
+    return cost.estimate(stage.work(subject, options, None), kind)
+
+
+def _hdri_subject(stage: Stage, inputs: list, output: str, options, root: Path):
+    """(the image's header, the container written) of an HDRI bake, or None where the header or the
+    output's container cannot be read (the bake reports that itself)."""
+    subject = memory.read_header(Path(root) / inputs[0])
+    if subject is None:
+        return None
+    if options.preset is not None:
+        return subject, stage.presets[options.preset].container
+    if stage.name == "prefilter":  # a folder: its files' container is the option's
+        return subject, options.container
+    from .containers import container_for
+    from .errors import EnvbakeError
+
+    try:
+        return subject, container_for(output, getattr(options, "container", None))
+    except EnvbakeError:
+        return None

@@ -501,8 +501,8 @@ def test_python_api_exposes_the_stages_and_their_options(tmp_path):
                             "sys.modules if m.startswith(('envbake', 'numpy', 'pyopencl', 'OpenImageIO')))))"],
                            capture_output=True, text=True, check=True)
     # nothing heavy until used: the stage table (envbake.stages and the light modules it reads) only
-    assert set(json.loads(child.stdout)) == {"envbake", "envbake.errors", "envbake.memory", "envbake.options",
-                                             "envbake.presets", "envbake.stages"}
+    assert set(json.loads(child.stdout)) == {"envbake", "envbake.cost", "envbake.errors", "envbake.memory",
+                                             "envbake.options", "envbake.presets", "envbake.stages"}
 
 
 # -- defects the fuzzers (test_fuzz.py) found, each on a file made by hand, failing before its fix ----

@@ -98,3 +98,7 @@ def test_a_build_job_estimate_is_the_stage_estimate(tmp_path):
     assert stages.job_estimate("cubemap", ["sky.exr"], "sky.ktx2", options, root) != direct
     lut = stages.STAGES["lut"].options(size=1024)
     assert stages.job_estimate("lut", [], "lut.ktx2", lut, root) == memory.lut_estimate(lut).total
+    # a prefilter writes a folder: its container is the option's, not the output's extension
+    ibl = stages.STAGES["prefilter"].options(face_size=256, container="dds")
+    want = memory.prefilter_estimate(memory.read_header(SAMPLE_HDRI), ibl, "dds").total
+    assert stages.job_estimate("prefilter", ["sky.exr"], "sky_ibl", ibl, root) == want > 0
