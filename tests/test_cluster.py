@@ -65,8 +65,7 @@ def _mesh(path: Path, scale: float) -> None:
 
 @pytest.fixture(scope="module")
 def sources(tmp_path_factory) -> Path:
-    """The input files, written once: an EXR's bytes vary from one write to the next, and its sha256
-    is in the sidecars."""
+    """The input files, written once (their sha256 is in the sidecars)."""
     folder = tmp_path_factory.mktemp("inputs")
     for i, name in enumerate("abcd"):
         _hdri(folder / "hdri" / f"{name}.exr", i)
@@ -139,12 +138,38 @@ def test_outputs_match_a_local_build_then_skip_then_copy_from_a_warm_cache(tmp_p
 
 
 @pytest.mark.cluster
+def test_bakes_go_to_dask_longest_estimate_first_as_task_priorities(tmp_path, sources, client, monkeypatch):
+    """Each bake is submitted in the planned order (schedule.start_order) with a priority that falls
+    along it, so the cluster's own scheduler starts the longest estimated first; the manifest here
+    lists its cube maps first and its largest bakes (the prefilters, skybox and all) later."""
+    submitted = []
+    submit = client.submit
+
+    def recording(fn, *args, **kwargs):
+        submitted.append((args[3], kwargs.get("priority")))  # bake_task(root, kind, inputs, output, ...)
+        return submit(fn, *args, **kwargs)
+
+    monkeypatch.setattr(client, "submit", recording)
+    result = eb.build(_project(tmp_path / "p", sources), BuildOptions(scheduler=client, cache=tmp_path / "cache"))
+    assert _statuses(result) == ["baked"] * BAKES
+    planned = sorted(result.jobs, key=lambda j: j.order)
+    assert [output for output, _ in submitted] == [j.output for j in planned]
+    assert [priority for _, priority in submitted] == list(range(BAKES, 0, -1))
+    estimates = [j.estimated_s for j in planned]
+    assert estimates == sorted(estimates, reverse=True) and planned[0].kind == "prefilter"
+    assert [j.kind for j in result.jobs][:4] == ["cubemap"] * 4  # the manifest's own order is kept in reports
+    # `local:N`'s scheduler gives a one-thread worker one bake at a time (Dask's 1.1 would give it two)
+    assert client.cluster.scheduler.WORKER_SATURATION == 1.0
+
+
+@pytest.mark.cluster
 def test_the_cli_with_local_n_needs_no_cache_and_reports_workers_in_json(tmp_path, sources, reference):
     _project(tmp_path, sources)
     proc = run_cli("build", "--json", "--scheduler", "local:2", cwd=tmp_path, check=0)
     doc = json.loads(proc.stdout)
     assert doc["counts"] == {"baked": BAKES}
-    assert all(j["worker"] and j["run_s"] > 0 and j["queue_s"] >= 0 for j in doc["jobs"])
+    assert all(j["worker"] and j["run_s"] > 0 and j["queue_s"] >= 0 and j["estimated_s"] > 0 for j in doc["jobs"])
+    assert sorted(j["order"] for j in doc["jobs"]) == list(range(1, BAKES + 1))
     assert len({j["worker"] for j in doc["jobs"]}) == 2
     assert _tree(tmp_path / "out") == reference
     assert sorted(p.name for p in tmp_path.iterdir()) == [STATE_FILE, "envbake.toml", "hdri", "meshes", "out"]

@@ -52,6 +52,7 @@ from ..errors import OptionError
 from .cache import cache_has, copy_from_cache
 from .cluster import Cluster, check_scheduler
 from .manifest import KINDS, Job, ManifestError, plan
+from .schedule import start_order
 from .stage import STAGE_PREFIX, remove_stale_stages
 from .state import STATE_FILE, STATE_VERSION, State, compute_keys, kernel_sources_hash, sha256
 from .workers import PAUSE_ENV, run_workers, sigterm_as_interrupt
@@ -173,6 +174,8 @@ def _build(root: Path, jobs: list[Job], options: BuildOptions, cache: Path | Non
                         to_bake.append(job)  # a damaged entry: bake it instead
             else:
                 to_bake.append(job)
+        if not stop:
+            to_bake = start_order(root, to_bake)  # the longest estimated first, on either executor
         if options.dry_run:
             for job in to_bake:
                 job.status = "would-bake"
@@ -183,14 +186,20 @@ def _build(root: Path, jobs: list[Job], options: BuildOptions, cache: Path | Non
 
 
 def format_text(result: BuildResult, quiet: bool = False) -> str:
-    """One line per job (only failures with quiet), then the counts."""
+    """One line per job (only failures with quiet), then the counts. A dry run lists the bakes it
+    would run first, in the order they would start, each with its estimate."""
     lines = []
-    for job in result.jobs:
+    planned = sorted((j for j in result.jobs if j.status == "would-bake" and j.order), key=lambda j: j.order)
+    first = {id(j) for j in planned}
+    for job in planned + [j for j in result.jobs if id(j) not in first]:
         if quiet and job.status != "failed":
             continue
         source = ", ".join(job.inputs) or "-"
         target = job.output or "-"
         line = f"{job.status:10} {job.kind:9} {source} -> {target}"
+        if job.status == "would-bake" and job.order:
+            estimate = "?" if job.estimated_s is None else f"{job.estimated_s:.2f}"
+            line = f"{job.status:10} {job.order:>3}. {job.kind:9} {source} -> {target} (estimated {estimate} s)"
         if job.status in ("baked", "cached"):
             line += f" ({job.seconds:.2f} s)"
         if job.error:

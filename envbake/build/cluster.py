@@ -34,6 +34,7 @@ from ..errors import EnvbakeError, OptionError
 from ..fileio import no_abort, on_abort, track_temp
 from .cache import copy_from_cache, keep_existing, publish_entry
 from .manifest import Job
+from .schedule import priorities
 from .stage import _alive, _host
 from .state import State, kernel_sources_hash
 from .workers import _Collect, bake_one
@@ -80,6 +81,10 @@ def start_local_cluster(workers: int):
 
     threads = max(1, (os.cpu_count() or 1) // workers)
     cfg = {"distributed.worker.multiprocessing-method": "forkserver",
+           # one task per worker thread: a worker holds no second bake that another worker, free
+           # sooner, should have started (list scheduling in the build's order; Dask's default 1.1
+           # rounds up to two tasks a one-thread worker)
+           "distributed.scheduler.worker-saturation": 1.0,
            # Dask's own monitoring wakes every 10-500 ms for a dashboard no one sees here, taking
            # cores from the bakes (docs/build.md)
            "distributed.worker.profile.enabled": False,
@@ -167,11 +172,12 @@ class Cluster:
         expect = {"envbake": __version__, "kernels": kernel_sources_hash()}
         futures: dict = {}
         submitted: dict = {}
-        for job in jobs:
+        # `jobs` come in start order (schedule.start_order): the scheduler runs higher priorities first
+        for job, priority in zip(jobs, priorities(jobs)):
             spec = getattr(job.options, "device", None)
             task_expect = {**expect, "device": self.device_identity(spec)}
             future = client.submit(bake_task, str(self.root), job.kind, job.inputs, job.output, job.options,
-                                   job.key, str(self.cache), task_expect, pure=False, retries=0,
+                                   job.key, str(self.cache), task_expect, pure=False, retries=0, priority=priority,
                                    key=f"envbake-bake-{Path(job.output).name}-{uuid.uuid4().hex[:8]}")
             futures[future] = job
             submitted[future] = time.perf_counter()

@@ -49,10 +49,16 @@ class Job:
     result less run_seconds, the bake on the worker."""
     queue_seconds: float = 0.0
     run_seconds: float = 0.0
+    estimated_s: float | None = None
+    """The bake's estimated seconds (envbake.cost), for a job that bakes or would; order its place
+    in the order bakes start (1 = first; build.schedule: the longest estimated first)."""
+    order: int | None = None
 
     def record(self) -> dict:
         record = {"kind": self.kind, "inputs": self.inputs, "outputs": self.outputs, "status": self.status,
-                  "seconds": round(self.seconds, 3), "error": self.error, "warnings": self.warnings,
+                  "seconds": round(self.seconds, 3),
+                  "estimated_s": None if self.estimated_s is None else round(self.estimated_s, 3),
+                  "order": self.order, "error": self.error, "warnings": self.warnings,
                   "key": self.key, "line": self.line}
         if self.worker is not None:
             record.update(worker=self.worker, queue_s=round(self.queue_seconds, 3), run_s=round(self.run_seconds, 3))
