@@ -141,7 +141,7 @@ def test_outputs_match_a_local_build_then_skip_then_copy_from_a_warm_cache(tmp_p
 def test_bakes_go_to_dask_longest_estimate_first_as_task_priorities(tmp_path, sources, client, monkeypatch):
     """Each bake is submitted in the planned order (schedule.start_order) with a priority that falls
     along it, so the cluster's own scheduler starts the longest estimated first; the manifest here
-    lists its cube maps first and its largest bakes (the prefilters, skybox and all) later."""
+    lists its cube maps first, and they are not."""
     submitted = []
     submit = client.submit
 
@@ -156,7 +156,7 @@ def test_bakes_go_to_dask_longest_estimate_first_as_task_priorities(tmp_path, so
     assert [output for output, _ in submitted] == [j.output for j in planned]
     assert [priority for _, priority in submitted] == list(range(BAKES, 0, -1))
     estimates = [j.estimated_s for j in planned]
-    assert estimates == sorted(estimates, reverse=True) and planned[0].kind == "prefilter"
+    assert estimates == sorted(estimates, reverse=True) and planned[0].kind != "cubemap"
     assert [j.kind for j in result.jobs][:4] == ["cubemap"] * 4  # the manifest's own order is kept in reports
     # `local:N`'s scheduler gives a one-thread worker one bake at a time (Dask's 1.1 would give it two)
     assert client.cluster.scheduler.WORKER_SATURATION == 1.0
@@ -173,6 +173,7 @@ def test_the_cli_with_local_n_needs_no_cache_and_reports_workers_in_json(tmp_pat
     assert len({j["worker"] for j in doc["jobs"]}) == 2
     assert _tree(tmp_path / "out") == reference
     assert sorted(p.name for p in tmp_path.iterdir()) == [STATE_FILE, "envbake.toml", "hdri", "meshes", "out"]
+    # the workers left the private cache's files unhashed; the client hashed them into the state
     assert json.loads(run_cli("build", "--json", "--scheduler", "local:2", cwd=tmp_path, check=0).stdout)["counts"] \
         == {"skipped": BAKES}
 

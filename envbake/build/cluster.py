@@ -177,7 +177,8 @@ class Cluster:
             spec = getattr(job.options, "device", None)
             task_expect = {**expect, "device": self.device_identity(spec)}
             future = client.submit(bake_task, str(self.root), job.kind, job.inputs, job.output, job.options,
-                                   job.key, str(self.cache), task_expect, pure=False, retries=0, priority=priority,
+                                   job.key, str(self.cache), task_expect, hashed=not self._own_cache,
+                                   pure=False, retries=0, priority=priority,
                                    key=f"envbake-bake-{Path(job.output).name}-{uuid.uuid4().hex[:8]}")
             futures[future] = job
             submitted[future] = time.perf_counter()
@@ -248,18 +249,23 @@ _BAKE_LOCK = threading.Lock()
 
 
 def bake_task(root: str, kind: str, inputs: list[str], output: str, options, key: str, cache: str,
-              expect: dict) -> dict:
+              expect: dict, hashed: bool = True) -> dict:
     """Bake one job into the cache entry `key`; {error (None or the message), warnings, worker,
-    run_s}. Idempotent: an intact entry already there (an earlier try stored it) is kept."""
+    run_s}. Idempotent: an intact entry already there (an earlier try stored it) is kept.
+    hashed=False (a cache private to the build, `local:N`): the entry's files are not hashed here
+    but by the client once it has renamed them into place, as the local pool's parent hashes its
+    workers' files, so the worker starts its next bake that much sooner (a 448³ SDF's 180 MB took
+    it 0.1-0.35 s of a 4-8 s bake)."""
     t0 = time.perf_counter()
     worker = _worker_name()
     with _BAKE_LOCK:
         error, warnings = _bake_into_cache(Path(root), kind, inputs, output, options, key, Path(cache), expect,
-                                           worker)
+                                           worker, hashed)
     return {"error": error, "warnings": warnings, "worker": worker, "run_s": time.perf_counter() - t0}
 
 
-def _bake_into_cache(root: Path, kind, inputs, output, options, key, cache: Path, expect: dict, worker: str):
+def _bake_into_cache(root: Path, kind, inputs, output, options, key, cache: Path, expect: dict, worker: str,
+                     hashed: bool = True):
     target = root / output
     where = inputs[0] if inputs else output
     mine = {"envbake": __version__, "kernels": _kernels(),
@@ -285,7 +291,7 @@ def _bake_into_cache(root: Path, kind, inputs, output, options, key, cache: Path
             os.chdir(previous)
         if error is not None:  # name the destination, not the temp folder
             return error.replace(str(staged), str(target)), collect.messages
-        publish_entry(cache, key, kind, tmp)
+        publish_entry(cache, key, kind, tmp, hashed=hashed)
         return None, collect.messages
     finally:
         log.removeHandler(collect)

@@ -42,6 +42,7 @@ def run_workers(root: Path, jobs: list[Job], options: BuildOptions, cache: Path 
     fits = _MemorySchedule(root, jobs, options.max_memory, count) if count > 1 else None
     # SIGINT / SIGTERM in the command line (fileio.abort, from the main thread): stop them at once
     forget = on_abort(lambda: [worker.kill() for worker in list(workers)])
+    settled: list[Job] = []
     try:
         while True:
             workers = [w for w in workers if w.job or w.process.is_alive()]
@@ -55,6 +56,10 @@ def run_workers(root: Path, jobs: list[Job], options: BuildOptions, cache: Path 
                 if not idle:
                     workers.append(worker)
                 worker.start_job(root, queue.popleft())
+            for job in settled:  # after the next bakes started: copying, hashing and saving overlap them
+                _store(root, job, cache)
+                finished(job)
+            settled = []
             busy = [w for w in workers if w.job]
             if not busy:
                 return
@@ -64,12 +69,12 @@ def run_workers(root: Path, jobs: list[Job], options: BuildOptions, cache: Path 
                 if error is _RUNNING:
                     continue
                 job = worker.job
-                _settle(root, job, worker.stage, error, cache, state)
+                _settle(root, job, worker.stage, error, state)
                 if job.status == "failed":
                     stop = stop or not options.keep_going
                 shutil.rmtree(worker.stage, ignore_errors=True)
                 worker.job = worker.stage = None
-                finished(job)
+                settled.append(job)
     finally:
         forget()
         for worker in workers:
@@ -77,9 +82,9 @@ def run_workers(root: Path, jobs: list[Job], options: BuildOptions, cache: Path 
 
 
 
-def _settle(root: Path, job: Job, stage: Path, error: str | None, cache: Path | None, state: State) -> None:
+def _settle(root: Path, job: Job, stage: Path, error: str | None, state: State) -> None:
     """A finished bake: its warnings logged (by the parent, so the CLI's handler and --quiet apply),
-    its staged files moved into place and into the cache, or its error naming the destination."""
+    its staged files moved into place, or its error naming the destination."""
     for warning in job.warnings:
         log.warning(warning)
     if error is not None:  # name the destination, not the stage folder
@@ -91,6 +96,10 @@ def _settle(root: Path, job: Job, stage: Path, error: str | None, cache: Path | 
         job.status = "baked"
     except OSError as exc:
         job.status, job.error = "failed", f"{job.output}: cannot move into place: {exc}"
+
+
+def _store(root: Path, job: Job, cache: Path | None) -> None:
+    """A baked job's outputs copied into the cache (their digests kept for the state file)."""
     if cache is not None and job.status == "baked":
         try:
             store_in_cache(root, cache, job)
