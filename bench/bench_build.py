@@ -5,13 +5,20 @@ single commands one after another (the reference; its outputs must be byte-ident
 build's). Whole processes, start-up included.
 The issue's bar: the warm run costs under 5 % of the cold one.
 run_cluster: `--scheduler local:2` against `-j 2` on one manifest of 16 bakes of over 1 s each, in
-one run (bar: the cluster's wall time at most 1.15x the pool's), and Dask's cost per task."""
+one run (bar: the cluster's wall time at most 1.15x the pool's), and Dask's cost per task.
+run_order: the longest estimated bakes first (issue 29), on a manifest of mixed kinds whose longest
+bakes are listed last (a LUT, 3 cube maps, 3 HDRIs prefiltered at 512², 6 small meshes' SDFs at
+448³: 0.05 s to about 10 s a bake), `-j 2` and `--scheduler local:2` side by side: wall time
+against max(sum of the bakes' own seconds / 2, the longest bake) (bar: 1.10x each), the cluster
+against the pool (bar: 1.05x), and the estimate's error per kind. `python bench/bench_build.py
+order` runs only that."""
 
 from __future__ import annotations
 
 import hashlib
 import importlib.util
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -19,7 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from run import HDRI_DIR, envbake_cmd, mesh_files, time_process
+from run import HDRI_DIR, ROOT, envbake_cmd, mesh_files, time_process
 
 WARM_REPEAT = 3
 
@@ -104,6 +111,7 @@ def run(report):
            ratio_vs_cold=warm / cold, identical=same)
     report("build up to date (all skipped)", seconds=noop, ratio_vs_cold=noop / cold)
     run_cluster(report)
+    run_order(report)
 
 
 def _counts(counts: dict) -> str:
@@ -197,3 +205,113 @@ def run_cluster(report):
            extra_per_bake_ms=(cluster - pool) / bakes * 1e3, median_run_s=run, median_queue_s=queue)
     report("dask per-task cost (LocalCluster, 2 workers)", noop_round_trip_ms=latency, noop_in_flight_ms=batch,
            materialise_per_bake_ms=statistics.median(copies) * 1e3, output_mb_per_bake=megabytes / bakes)
+
+
+ORDER_REPEAT = 2  # each executor twice, alternating which goes first (a build takes 20-100 s on 2 cores)
+
+
+def _order_manifest(hdris: list[Path], meshes: list[Path], face: int = 512, resolution: int = 448,
+                    lut: int = 512) -> str:
+    """The issue's manifest, shortest bakes first and the longest last: manifest order is then the
+    worst order to start them in."""
+    images = ", ".join(f'"{p}"' for p in hdris)
+    models = ", ".join(f'"{p}"' for p in meshes)
+    return (f'[[bake]]\nkind = "lut"\noutput = "out/brdf_lut.ktx2"\nsize = {lut}\n\n'
+            f'[[bake]]\nkind = "cubemap"\ninputs = [{images}]\noutput = "out/{{stem}}_cube.ktx2"\n\n'
+            f'[[bake]]\nkind = "prefilter"\ninputs = [{images}]\noutput = "out/{{stem}}_ibl"\nface_size = {face}\n\n'
+            f'[[bake]]\nkind = "sdf"\ninputs = [{models}]\noutput = "out/{{stem}}_sdf.ktx2"\n'
+            f'resolution = {resolution}\n')
+
+
+def _small_meshes() -> list[Path]:
+    """Six meshes of at most 20k triangles (the scanned bunny's 70k make a 16 s bake at 448³),
+    fewest triangles first: run.mesh_files' and the repo's torus."""
+    from envbake.memory import mesh_triangles
+
+    found = [m for m in mesh_files() if mesh_triangles(m) <= 20000] + [ROOT / "sample_meshes" / "torus.obj"]
+    return sorted(found[:6], key=mesh_triangles)
+
+
+def _own_seconds(doc: dict, mode: str) -> list[float]:
+    return [j["run_s"] if mode == "cluster" else j["seconds"] for j in doc["jobs"]]
+
+
+def _estimate_errors(docs: list[dict], mode_of) -> dict[str, str]:
+    """Per kind: the median and the worst of estimated / measured - 1 over every baked job, as
+    estimated (seconds on an idle core of the calibration) and scaled by the run's median
+    measured / estimated over all bakes (what a busy or another machine does to every bake alike;
+    the order needs only the ratios)."""
+    pairs = [(job["kind"], job["estimated_s"], seconds) for doc in docs
+             for job, seconds in zip(doc["jobs"], _own_seconds(doc, mode_of(doc)))
+             if job["status"] == "baked" and job["estimated_s"] and seconds > 0]
+    scale = statistics.median(m / e for _, e, m in pairs)
+    out = {"scale": f"{scale:.2f}"}
+    for kind in sorted({k for k, _, _ in pairs}):
+        raw = [e / m - 1 for k, e, m in pairs if k == kind]
+        scaled = [e * scale / m - 1 for k, e, m in pairs if k == kind]
+        out[kind] = (f"median {statistics.median(map(abs, raw)):.0%} worst {max(raw, key=abs):+.0%}; scaled median "
+                     f"{statistics.median(map(abs, scaled)):.0%} worst {max(scaled, key=abs):+.0%} ({len(raw)})")
+    return out
+
+
+def run_order(report):
+    """-j 2 and --scheduler local:2 on the issue's manifest, alternating which goes first; every
+    bake's kernels compiled beforehand (a small build of each kind); whole processes."""
+    if importlib.util.find_spec("distributed") is None:
+        print("  distributed not installed (pip install 'envbake[cluster]'); skipped")
+        return
+    hdris, meshes = sorted(HDRI_DIR.glob("*.exr"))[:3], _small_meshes()
+    manifest = _order_manifest(hdris, meshes)
+    args = {"pool": ["-j", "2"], "cluster": ["--scheduler", "local:2"]}
+    runs: dict[str, list] = {"pool": [], "cluster": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        warm = Path(tmp) / "warm"
+        warm.mkdir()
+        (warm / "envbake.toml").write_text(_order_manifest(hdris, meshes, face=8, resolution=16, lut=8))
+        subprocess.run(envbake_cmd("build", "-j", "1"), check=True, cwd=warm, capture_output=True)
+        trees = {}
+        for i in range(ORDER_REPEAT):
+            for mode in ("pool", "cluster") if i % 2 == 0 else ("cluster", "pool"):
+                folder = Path(tmp) / f"{mode}{i}"
+                folder.mkdir()
+                (folder / "envbake.toml").write_text(manifest)
+                load = os.getloadavg()[0]
+                t = time.perf_counter()
+                proc = subprocess.run(envbake_cmd("build", "--json", *args[mode]), check=True, cwd=folder,
+                                      capture_output=True, text=True)
+                runs[mode].append((time.perf_counter() - t, json.loads(proc.stdout), load))
+                trees[mode] = _tree(folder / "out")
+    figures, against_ideal = {}, {}
+    for mode in ("pool", "cluster"):
+        wall = statistics.median(w for w, _, _ in runs[mode])
+        own = [_own_seconds(doc, mode) for _, doc, _ in runs[mode]]
+        total = statistics.median(sum(o) for o in own)
+        longest = statistics.median(max(o) for o in own)
+        ideal = max(total / 2, longest)
+        figures[mode] = wall
+        against_ideal[mode] = statistics.median(w / max(sum(o) / 2, max(o)) for (w, _, _), o in zip(runs[mode], own))
+        report(f"build order {args[mode][0]} {args[mode][1]}", bakes=len(own[0]), wall_s=wall, sum_of_bakes_s=total,
+               longest_s=longest, ideal_s=ideal, ratio_vs_ideal=against_ideal[mode],
+               walls=" ".join(f"{w:.1f}" for w, _, _ in runs[mode]),
+               load_1min=" ".join(f"{x:.1f}" for _, _, x in runs[mode]),
+               start_order=" ".join(Path(j["outputs"][0] if j["outputs"] else j["inputs"][0]).parts[1][:8]
+                                    for j in sorted(runs[mode][-1][1]["jobs"], key=lambda j: j["order"] or 0)))
+    pool_sum = statistics.median(sum(_own_seconds(d, "pool")) for _, d, _ in runs["pool"])
+    cluster_sum = statistics.median(sum(_own_seconds(d, "cluster")) for _, d, _ in runs["cluster"])
+    # On shared cores the load moves between runs: each executor against its own run's work too
+    report("build order: cluster vs pool", ratio=figures["cluster"] / figures["pool"],
+           sum_ratio=cluster_sum / pool_sum, ratio_of_ratios_vs_ideal=against_ideal["cluster"] / against_ideal["pool"],
+           identical=trees["pool"] == trees["cluster"])
+    docs = [d for mode in runs for _, d, _ in runs[mode]]
+    report("build order: estimate error", **_estimate_errors(docs, lambda d: "cluster" if "worker" in d["jobs"][0]
+                                                             else "pool"))
+
+
+if __name__ == "__main__":
+    import sys
+
+    from run import main
+
+    sys.exit(main(["build"]) if sys.argv[1:] != ["order"] else run_order(
+        lambda name, **f: print("  " + name + ": " + ", ".join(
+            f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in f.items()), flush=True)))

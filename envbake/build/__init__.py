@@ -21,8 +21,9 @@ sha256; with a cache, a key found there is copied instead of baked. Every output
 into a stage folder beside its destination and then renamed into place file by file, so an
 interrupted build leaves each output complete or absent, and the next run resumes.
 
-Jobs run in worker processes ("spawn"), one job at a time each, with the manifest's folder as the
-working directory, so the paths recorded in sidecars match `envbake <kind>` run from that folder
+Bakes start longest estimated first (schedule.py, envbake.cost), on either executor. Jobs run in
+worker processes ("spawn"), one job at a time each, with the manifest's folder as the working
+directory, so the paths recorded in sidecars match `envbake <kind>` run from that folder
 (a script calling build() needs the usual `if __name__ == "__main__":` guard of multiprocessing).
 
 Failures: an unknown key, kind or option, or a bad value, is a ManifestError naming the line (CLI
@@ -35,8 +36,8 @@ distributed.Client; the extra envbake[cluster]) every bake is one task that bake
 and this process copies the results into place; see cluster.py.
 
 The package: manifest (the TOML -> jobs), state (job keys, the state file), stage (stage folders,
-moving into place), cache (the content-addressed store), workers (the local process pool),
-cluster (the Dask executor).
+moving into place), cache (the content-addressed store), schedule (the order bakes start in),
+workers (the local process pool), cluster (the Dask executor).
 """
 
 from __future__ import annotations
