@@ -235,13 +235,19 @@ def devices():
 @click.option("--container", "sdf_container", type=click.Choice(["ktx2", "dds", "raw", "vdb"]), default=None,
               help="Container; default: from the output's extension.")
 @click.option("--max-voxels", type=int, default=512 ** 3, show_default=True, help="Refuse larger grids.")
+@click.option("--sparse", is_flag=True,
+              help="Write a brick volume: -o NAME.ktx2 is the brick atlas (r8 or r16f), NAME.mip<m>.ktx2 the "
+              "indirection per mip (r32ui), NAME.ktx2.json every number a shader needs (with its GLSL).")
 @click.option("--band", type=float, default=None, metavar="FLOAT",
-              help="Sparse outputs: the narrow band's half-width in voxels [default: 3 for .vdb, OpenVDB's].")
+              help="Sparse outputs: the narrow band's half-width in voxels [default: 3 for .vdb, OpenVDB's; 4 for "
+              "brick volumes, UE5's].")
+@click.option("--mips", type=int, default=3, show_default=True,
+              help="Brick volumes: mip levels, each at twice the voxel size of the one before.")
 @max_memory_option
 @device_option
 @quiet_option
-def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_container, max_voxels, band,
-                max_memory, device, quiet):
+def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_container, max_voxels, sparse, band,
+                mips, max_memory, device, quiet):
     """Triangle mesh → 3D signed distance volume (negative inside)."""
     from .options import sdf_format_for
     from .sdf import SdfOptions, sdf as bake_sdf
@@ -253,10 +259,15 @@ def sdf_command(mesh, output, resolution, voxel_size, padding, fmt, sign, sdf_co
     fmt = fmt or sdf_format_for(output)
     options = SdfOptions(resolution=resolution if resolution is not None else 64, voxel_size=voxel_size,
                          padding=padding, format=fmt, sign=sign, container=sdf_container,
-                         max_voxels=max_voxels, device=device, max_memory=max_memory, band=band)
+                         max_voxels=max_voxels, device=device, max_memory=max_memory, sparse=sparse, band=band,
+                         mips=mips)
     with _progress(quiet, "sdf", unit="brick") as progress:
         result = _run(lambda: bake_sdf(mesh, output, options, progress))
-    if not quiet and result.volume is None:  # .vdb
+    if not quiet and result.bricks is not None:
+        counts = ", ".join(str(m.count) for m in result.bricks.mips)
+        click.echo(f"{', '.join(str(p) for p in result.paths)}: bricks per mip {counts}, atlas "
+                   f"{' x '.join(map(str, result.bricks.atlas.shape[::-1]))} {fmt}, band {result.bricks.band:g} voxels")
+    elif not quiet and result.volume is None:  # .vdb
         m = result.manifest
         click.echo(f"{result.path}: level set '{m['grid_name']}', {m['active_voxels']:,} active voxels in "
                    f"{m['leaves']:,} leaves, band {m['band_voxels']:g} voxels of {result.grid.voxel_size:.6g}, {fmt}, "

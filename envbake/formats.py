@@ -3,7 +3,8 @@
 `encode(name, array)` turns float32 texels (channels last) into the format's bytes, little-endian,
 rounding to nearest and clamping to the format's finite range (never Inf, never above its maximum);
 a half format also takes float16 texels that are already encoded that way (to_half's output).
-`decode(name, data, shape)` is the inverse, for readers and tests.
+`decode(name, data, shape)` is the inverse, for readers and tests. r32ui is the exception: its
+texels are uint32 both ways (integer codes, not colours).
 
 The block-compressed formats (bc6h, astc-hdr-4x4, astc-hdr-6x6) take float32 RGB too: their
 encoders are OpenCL kernels (envbake.bc6h, envbake.astc) that `encode` runs with a quality
@@ -49,6 +50,8 @@ FORMATS = {f.name: f for f in [
     Format("rgb9e5", 3, 4, 123, 67, "VK_FORMAT_E5B9G9R9_UFLOAT_PACK32", 65408.0, signed=False),
     Format("b10g11r11", 3, 4, 122, 26, "VK_FORMAT_B10G11R11_UFLOAT_PACK32", 65024.0, signed=False),
     Format("r8", 1, 1, 9, 61, "VK_FORMAT_R8_UNORM", 1.0, signed=False),
+    # Unsigned integers (brick volumes' indirection codes): levels are uint32 arrays, stored as they are.
+    Format("r32ui", 1, 4, 98, 42, "VK_FORMAT_R32_UINT", float(2 ** 32 - 1), signed=False),
     # Block-compressed HDR RGB, 16 bytes a block. BC6H UF16's largest value is half 0x7BFF; ASTC
     # HDR has no DXGI format (0), and decodes RGB with alpha 1.
     Format("bc6h", 3, 16, 143, 95, "VK_FORMAT_BC6H_UFLOAT_BLOCK", HALF_MAX, signed=False, block=(4, 4)),
@@ -84,6 +87,10 @@ def encode(name: str, array: np.ndarray, quality: str = "normal", cube: bool = F
         if array.dtype == np.float16:  # already encoded, by to_half or a kernel that does the same
             return _bytes(array.astype("<f2", copy=False))
         return _bytes(to_half(np.asarray(array, dtype=np.float32)))
+    if name == "r32ui":
+        if array.dtype.kind != "u":
+            raise ValueError(f"r32ui takes unsigned integers, not {array.dtype}")
+        return _bytes(array.astype("<u4"))
     a = np.asarray(array, dtype=np.float32)
     # A NaN or Inf must never reach a file: NaN -> 0, ±Inf -> ± the format's largest finite value.
     # Two reductions find the common case (all finite, NaN propagates into both) without a pass per rule.
@@ -158,6 +165,8 @@ def decode(name: str, data: bytes, shape) -> np.ndarray:
         return np.frombuffer(data, "<f4").astype(np.float32).reshape(shape)
     if name == "r8":
         return (np.frombuffer(data, np.uint8).astype(np.float32) / 255.0).reshape(shape)
+    if name == "r32ui":  # integers: uint32, not float32 (which holds only 24 bits exactly)
+        return np.frombuffer(data, "<u4").astype(np.uint32).reshape(shape)
     words = np.frombuffer(data, "<u4").reshape(tuple(shape[:-1]))
     if name == "rgb9e5":
         return decode_rgb9e5(words)

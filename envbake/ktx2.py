@@ -189,6 +189,8 @@ def _samples(name: str) -> list[_Sample]:
                 for i, ch in enumerate(ids)]
     if name == "r8":
         return [_Sample(0, 8, _RED, 0, 255)]
+    if name == "r32ui":  # UINT: sampleUpper 1 (unnormalised), as vk2dfd writes it
+        return [_Sample(0, 32, _RED, 0, 1)]
     if name == "bc6h":  # createDFDCompressed: one 128-bit sample, UFLOAT bounds 0.0 .. 1.0
         return [_Sample(0, 128, 0 | _FLOAT, 0, _F32_ONE)]
     if name.startswith("astc-hdr"):  # SFLOAT: -1.0 .. 1.0

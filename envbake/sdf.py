@@ -73,9 +73,14 @@ class Grid:
 @dataclass
 class SdfResult:
     path: Path
-    volume: np.ndarray
+    volume: np.ndarray | None
+    """The dense volume (None for a sparse output: see `bricks`)."""
     grid: Grid
     manifest: dict = field(default_factory=dict)
+    bricks: object = None
+    """--sparse: the envbake.bricks.BrickVolume written."""
+    paths: list = field(default_factory=list)
+    """Every file written (a brick volume's atlas, indirections and sidecar)."""
 
 
 def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = None) -> SdfResult:
@@ -84,9 +89,11 @@ def sdf(mesh_path, output, options: SdfOptions = SDF_DEFAULTS, progress: Progres
     check_options(options)
     stage = STAGES["sdf"]
     container = container_for(output, options.container, SDF_CONTAINERS)
-    if container == "vdb":  # an OpenVDB level set: the band only (envbake.vdb)
+    if container == "vdb":  # an OpenVDB level set: the band only (envbake.vdb), --sparse or not
         from .vdb import sdf_vdb
         return sdf_vdb(mesh_path, output, options, progress)
+    if options.sparse:  # a brick volume (envbake.bricks)
+        return _sparse(mesh_path, output, options, progress)
     mesh = open_input(stage, mesh_path, options, [output, sidecar_path(output)], container)
     grid = grid_for(mesh, options)  # a grid too large is refused before the mesh is reported
     check_memory(stage, MeshExtent(np.array([grid.bounds_min, grid.bounds_max]), len(mesh.faces)), options,
@@ -143,6 +150,29 @@ def _mesh_record(mesh_path, report: dict) -> dict:
             "triangles": report["triangles"], "watertight": report["watertight"],
             "winding_consistent": report["winding_consistent"],
             "degenerate_skipped": report["degenerate_skipped"], "open_edges": report["open_edges"]}
+
+
+def _sparse(mesh_path, output, options: SdfOptions, progress: Progress | None) -> SdfResult:
+    """--sparse: the brick volume (envbake.bricks): an atlas, an indirection per mip, a sidecar."""
+    from . import bricks
+
+    if options.format not in bricks.FORMATS:
+        raise OptionError(f"--sparse stores --format r8 or r16f, not {options.format}")
+    container_for(output, options.container, ("ktx2",))
+    atlas, indirection, sidecar = bricks.file_names(output, options.mips)
+    stage = STAGES["sdf"]
+    mesh = open_input(stage, mesh_path, options, [atlas, *indirection, sidecar], "ktx2")
+    grid = grid_for(mesh, options)
+    check_memory(stage, MeshExtent(np.array([grid.bounds_min, grid.bounds_max]), len(mesh.faces)), options,
+                 "ktx2", mesh.name)
+    volume = bricks.bake(mesh, options, progress, grid)
+    manifest = {"negative_inside": options.sign != "none", "sign_method": options.sign,
+                "bounds_min": list(grid.bounds_min), "bounds_max": list(grid.bounds_max),
+                "mesh": _mesh_record(mesh_path, mesh.report)}
+    paths = bricks.write(volume, output, manifest)
+    log.info(f"sdf: {sum(m.count for m in volume.mips)} bricks in {len(volume.mips)} mips, atlas "
+             f"{' x '.join(map(str, volume.atlas.shape[::-1]))} {options.format}")
+    return SdfResult(atlas, None, volume.mips[0].grid, manifest, volume, paths)
 
 
 def bake(mesh, options: SdfOptions = SDF_DEFAULTS, progress: Progress | None = None, grid: Grid | None = None,
