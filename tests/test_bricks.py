@@ -1,0 +1,229 @@
+"""envbake sdf --sparse (envbake.bricks): the brick volume's files, read back with the KTX2 reader and
+the sidecar's numbers alone, against dense bakes of the same grids and exact brute-force distances.
+
+The lookup here is written from the sidecar's GLSL (not envbake.bricks'), with trilinear filtering as
+OpenGL's LINEAR filter computes it, so a packing, indirection or encoding mistake shows as a distance
+that differs from the dense volume's.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from envbake import bricks, ktx2, sdf
+from envbake.options import SdfOptions
+
+from . import meshes
+from .conftest import run_cli
+from .reference import sdf as sdf_ref
+
+OUTSIDE, INSIDE = 0xFFFFFFFF, 0xFFFFFFFE
+
+
+@pytest.fixture(scope="module", params=["r8", "r16f"])
+def baked(request, tmp_path_factory):
+    """scan-with-holes (the bunny's stand-in) at N = 40, 3 mips, band 3: its files, sidecar, the
+    files' textures and a dense bake of every mip's grid."""
+    fmt = request.param
+    folder = tmp_path_factory.mktemp(f"bricks_{fmt}")
+    mesh = meshes.load("scan-with-holes")
+    options = SdfOptions(resolution=40, format=fmt, sparse=True, band=3.0, mips=3)
+    result = sdf.sdf(mesh, folder / "scan.ktx2", options)
+    record = json.loads((folder / "scan.ktx2.json").read_text())
+    atlas = ktx2.read(folder / record["atlas"]["file"]).levels[0][..., 0]
+    codes = [ktx2.read(folder / m["file"]).levels[0][..., 0] for m in record["mips"]]
+    dense = []
+    for m in record["mips"]:
+        grid = sdf.Grid(tuple(m["dims"]), tuple(record["origin"]), m["voxel_size"], tuple(record["bounds_min"]),
+                        tuple(record["bounds_max"]))
+        dense.append(sdf.bake(mesh, SdfOptions(format="r32f"), grid=grid)[0])
+    return dict(fmt=fmt, folder=folder, mesh=mesh, result=result, record=record, atlas=atlas, codes=codes,
+                dense=dense)
+
+
+def decode(b, level, stored):
+    m = b["record"]["mips"][level]
+    return stored.astype(np.float64) * m["scale"] + m["bias"]
+
+
+def tolerance(b, level, reference):
+    """The encoding's step at `reference`: half an r8 quantisation step, or a half float's rounding."""
+    m = b["record"]["mips"][level]
+    if b["fmt"] == "r8":
+        return 0.5 * m["scale"] / 255 + 1e-6 * m["voxel_size"]
+    return np.maximum(np.abs(reference), 2.0 ** -14) * 2.0 ** -11 + 1e-7
+
+
+def expected(b, level, d):
+    """What the file should hold for the dense distances d: r8 clamps to the band."""
+    limit = b["record"]["mips"][level]["band_limit"]
+    return np.clip(d, -limit, limit) if b["fmt"] == "r8" else d
+
+
+def atlas_brick(b, code):
+    x, y, z = code & 1023, (code >> 10) & 1023, code >> 20
+    return b["atlas"][8 * z:8 * z + 8, 8 * y:8 * y + 8, 8 * x:8 * x + 8]
+
+
+def test_every_brick_sample_equals_the_dense_bake(baked):
+    """Every mip: each brick's 8^3 samples are the dense bake's voxels 7b .. 7b + 7 within the
+    encoding's step; a brick exists exactly where a sample lies inside the band; an empty cell's
+    code is the dense volume's sign there; mip m's voxels are h * 2^m on the same origin."""
+    b = baked
+    h0 = b["record"]["mips"][0]["voxel_size"]
+    seen = set()
+    for level, (m, codes, d) in enumerate(zip(b["record"]["mips"], b["codes"], b["dense"])):
+        assert m["voxel_size"] == pytest.approx(h0 * 2 ** level, rel=1e-12)
+        assert m["band_limit"] == pytest.approx(3.0 * m["voxel_size"])
+        bz, by, bx = codes.shape
+        assert (7 * bx + 1, 7 * by + 1, 7 * bz + 1) == tuple(m["dims"])
+        kept = 0
+        for z, y, x in np.ndindex(codes.shape):
+            samples = d[7 * z:7 * z + 8, 7 * y:7 * y + 8, 7 * x:7 * x + 8].astype(np.float64)
+            code = int(codes[z, y, x])
+            near = bool((np.abs(samples) < m["band_limit"]).any())
+            assert (code < INSIDE) == near, (level, x, y, z)
+            if code >= INSIDE:
+                assert (code == INSIDE) == (samples[0, 0, 0] < 0), (level, x, y, z)
+                continue
+            kept += 1
+            assert code not in seen  # every brick its own atlas slot
+            seen.add(code)
+            index = (code & 1023) + b["record"]["atlas"]["size_bricks"][0] * (
+                ((code >> 10) & 1023) + b["record"]["atlas"]["size_bricks"][1] * (code >> 20))
+            assert m["first"] <= index < m["first"] + m["count"]
+            got = decode(b, level, atlas_brick(b, code))
+            want = expected(b, level, samples)
+            assert np.all(np.abs(got - want) <= tolerance(b, level, want)), (level, np.max(np.abs(got - want)))
+        assert kept == m["count"] > 0
+
+
+def test_brick_samples_are_the_exact_distances(baked):
+    """An independent check of mip 0: 400 brick samples against brute-force point-triangle
+    distances and the winding number's sign (the dense bake's own accuracy: float32)."""
+    b = baked
+    m = b["record"]["mips"][0]
+    codes = b["codes"][0]
+    cells = np.argwhere(codes < INSIDE)
+    rng = np.random.default_rng(5)
+    pick = cells[rng.integers(0, len(cells), 400)]
+    local = rng.integers(0, 8, (400, 3))
+    got = np.array([decode(b, 0, atlas_brick(b, int(codes[tuple(c)])))[tuple(s)] for c, s in zip(pick, local)])
+    ijk = 7 * pick[:, ::-1] + local[:, ::-1]  # (z, y, x) cells -> (i, j, k) voxels
+    points = np.asarray(b["record"]["origin"]) + (ijk + 0.5) * m["voxel_size"]
+    triangles = b["mesh"].vertices[b["mesh"].faces].astype(np.float64)
+    exact = sdf_ref.distance(points, triangles) * np.where(sdf_ref.winding_number(points, triangles) > 0.5, -1, 1)
+    want = expected(b, 0, exact)
+    assert np.all(np.abs(got - want) <= tolerance(b, 0, want) + 1e-5 * m["voxel_size"])
+
+
+def gpu_lookup(b, level, points):
+    """The sidecar's GLSL in numpy: world points -> (code, distance); LINEAR filtering in the atlas."""
+    m, rec = b["record"]["mips"][level], b["record"]
+    v = (points - np.asarray(rec["origin"])) / m["voxel_size"] - 0.5
+    cell = np.clip(np.floor(v / 7.0).astype(np.int64), 0, np.asarray(m["bricks"]) - 1)
+    code = b["codes"][level][cell[:, 2], cell[:, 1], cell[:, 0]].astype(np.int64)
+    corner = np.stack([code & 1023, (code >> 10) & 1023, code >> 20], axis=1)
+    t = corner * 8 + np.clip(v - 7.0 * cell, 0.0, 7.0)  # texel space: uvw * size - 0.5
+    stored = trilinear(b["atlas"], t)
+    return code, stored * m["scale"] + m["bias"]
+
+
+def trilinear(volume, t):
+    """volume (z, y, x) at texel-space points t (n, 3) (x, y, z), clamped to its edge."""
+    i0 = np.floor(t).astype(np.int64)
+    f = t - i0
+    hi = np.array(volume.shape[::-1]) - 1
+    out = np.zeros(len(t))
+    for corner in np.ndindex(2, 2, 2):
+        c = np.array(corner)
+        i = np.clip(i0 + c, 0, hi)
+        out += np.prod(np.where(c, f, 1 - f), axis=1) * volume[i[:, 2], i[:, 1], i[:, 0]]
+    return out
+
+
+def test_trilinear_lookups_are_seamless_across_brick_borders(baked):
+    """World points in the band (half of them on or next to a plane between two bricks): the lookup
+    through indirection and atlas equals trilinear filtering of the dense volume, within the step."""
+    b = baked
+    rng = np.random.default_rng(11)
+    for level, (m, d) in enumerate(zip(b["record"]["mips"], b["dense"])):
+        h = m["voxel_size"]
+        v = rng.uniform(0, np.asarray(m["dims"]) - 1, (20000, 3))
+        border = rng.integers(0, 2, len(v)).astype(bool)
+        axis = rng.integers(0, 3, len(v))
+        snapped = 7.0 * np.round(v[np.arange(len(v)), axis] / 7.0) + rng.choice([-1e-4, 0.0, 1e-4], len(v))
+        v[border, axis[border]] = np.clip(snapped[border], 0, np.asarray(m["dims"])[axis[border]] - 1)
+        corners = np.stack([d[np.clip(np.floor(v[:, 2]).astype(int) + dz, 0, d.shape[0] - 1),
+                              np.clip(np.floor(v[:, 1]).astype(int) + dy, 0, d.shape[1] - 1),
+                              np.clip(np.floor(v[:, 0]).astype(int) + dx, 0, d.shape[2] - 1)]
+                            for dz, dy, dx in np.ndindex(2, 2, 2)], axis=1)
+        band = (np.abs(corners) < m["band_limit"]).all(axis=1)  # every corner in the band: a brick holds the cell
+        points = np.asarray(b["record"]["origin"]) + (v[band] + 0.5) * h
+        code, got = gpu_lookup(b, level, points)
+        assert np.all(code < INSIDE)
+        want = trilinear(expected(b, level, d.astype(np.float64)), v[band])
+        spread = np.max(np.abs(corners[band]), axis=1)
+        assert np.all(np.abs(got - want) <= tolerance(b, level, spread)), (level, np.max(np.abs(got - want)) / h)
+        assert band.sum() > 2000 and (border[band]).sum() > 1000
+        # envbake.bricks.sample (the preview's lookup) agrees, at mip 0 where mip 0 has the brick
+        if level == 0:
+            mine = bricks.sample(bricks.read(b["folder"] / "scan.ktx2"), points)
+            assert np.allclose(mine, got, atol=1e-5 * h)
+
+
+def test_a_wrong_brick_offset_is_caught(baked):
+    """The negative control of the lookup test: the atlas read one brick along x off misses."""
+    b = baked
+    m, d = b["record"]["mips"][0], b["dense"][0]
+    codes = b["codes"][0]
+    cells = np.argwhere(codes < INSIDE)
+    v = 7.0 * cells[:, ::-1] + 3.5
+    points = np.asarray(b["record"]["origin"]) + (v + 0.5) * m["voxel_size"]
+    shifted = dict(b, codes=[np.where(c < INSIDE, c ^ 1, c) for c in b["codes"]])
+    _, got = gpu_lookup(shifted, 0, points)
+    want = trilinear(expected(b, 0, d.astype(np.float64)), v)
+    assert np.mean(np.abs(got - want) > tolerance(b, 0, want)) > 0.5
+
+
+def test_files_pass_ktx_validate_and_bake_the_same_bytes(baked, tmp_path):
+    """KTX-Software's `ktx validate` (warnings as errors) on the atlas and every indirection; a
+    second bake writes the same bytes."""
+    b = baked
+    files = [b["record"]["atlas"]["file"]] + [m["file"] for m in b["record"]["mips"]]
+    again = sdf.sdf(b["mesh"], tmp_path / "scan.ktx2", SdfOptions(resolution=40, format=b["fmt"], sparse=True,
+                                                                  band=3.0, mips=3))
+    assert sorted(p.name for p in again.paths) == sorted(files + ["scan.ktx2.json"])
+    for name in files + ["scan.ktx2.json"]:
+        assert (tmp_path / name).read_bytes() == (b["folder"] / name).read_bytes(), name
+    ktx = shutil.which("ktx")
+    if ktx is None:
+        pytest.skip("ktx (KTX-Software's ktx validate) is not installed")
+    for name in files:
+        proc = subprocess.run([ktx, "validate", "-e", "-f", "json", str(b["folder"] / name)], capture_output=True,
+                              text=True)
+        report = json.loads(proc.stdout)
+        assert proc.returncode == 0 and report["valid"], (name, report["messages"])
+
+
+def test_cli_sparse_files_and_refusals(tmp_path):
+    mesh = meshes.obj_path("bumpy-torus", tmp_path)
+    proc = run_cli("sdf", mesh, "--sparse", "--resolution", 24, "--mips", 2, "--format", "r8", "-o",
+                   tmp_path / "t.ktx2", check=0)
+    names = sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("t."))
+    assert names == ["t.ktx2", "t.ktx2.json", "t.mip0.ktx2", "t.mip1.ktx2"], proc.stdout
+    record = json.loads((tmp_path / "t.ktx2.json").read_text())
+    assert record["band_voxels"] == 4.0 and len(record["mips"]) == 2  # UE5's band by default
+    for args, problem in ((("--format", "r32f"), "--sparse stores --format r8 or r16f"),
+                          (("--band", "0.5"), "--band must be between"), (("--mips", "0"), "--mips must be"),
+                          (("-o", tmp_path / "x.dds"), "ktx2")):
+        out = tmp_path / "bad"
+        out.mkdir(exist_ok=True)
+        proc = run_cli("sdf", mesh, "--sparse", "--resolution", 24, "-o", out / "x.ktx2", *args)
+        assert proc.returncode == 2 and problem in proc.stderr, proc.stderr
+        assert not any(out.iterdir()) and not (tmp_path / "x.dds").exists()
