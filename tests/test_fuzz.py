@@ -1,5 +1,6 @@
 """Fuzzing the formats envbake parses itself (issue 15, point 7): the KTX2, KTX1, DDS and OpenVDB
 readers behind `envbake info`, the plain OBJ reader, the sidecars and manifest.json that `preview` reads,
+a brick volume's sidecar and textures (`envbake info` of its atlas),
 and the build manifest (TOML) with its state file (.envbake-build.json).
 
 Each fuzzer mutates valid seed files with random.Random seeded by its name (so every run feeds the
@@ -720,6 +721,44 @@ def _vdb_check(seed: Seed):
             assert grid["value_range"][0] <= grid["value_range"][1]
 
 
+# -- brick volumes (envbake sdf --sparse): the sidecar and the textures it names, behind `envbake info` --
+
+def _bricks_seeds(tmp: Path) -> list[Seed]:
+    """A tiny brick volume (a tetrahedron, N = 16, 2 mips): its sidecar, atlas and indirections."""
+    import envbake
+
+    folder = tmp / "bricks"
+    folder.mkdir()
+    (tmp / "tet.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    envbake.sdf(str(tmp / "tet.obj"), str(folder / "tet.ktx2"), envbake.SdfOptions(resolution=16, padding=1,
+                                                                                   sparse=True, mips=2, format="r8"))
+    extra = {"target": folder / "tet.ktx2", "root": folder}
+    seeds = [Seed("brick sidecar", (folder / "tet.ktx2.json").read_bytes(), folder / "tet.ktx2.json", kind="json",
+                  extra=extra)]
+    for name in ("tet.ktx2", "tet.mip0.ktx2", "tet.mip1.ktx2"):
+        data = (folder / name).read_bytes()
+        seeds.append(Seed(f"brick {name}", data, folder / name, _ktx2_fields(data), extra=extra))
+    return seeds
+
+
+def _bricks_check(seed: Seed):
+    """`envbake info` of the atlas: strict JSON, and a brick volume whose counts add up and whose
+    lookups (envbake.bricks.sample) are finite."""
+    from envbake import bricks, info
+
+    report = info.describe_file(seed.extra["target"])
+    json.dumps(report, allow_nan=False)
+    info.format_text(report)
+    b = report.get("brick_volume")
+    if b is None:  # the sidecar no longer says it is one: a plain texture's report
+        return None
+    assert b["bricks"] == sum(m["bricks"] for m in b["mips"]) <= np.prod(b["atlas_bricks"])
+    volume = bricks.read(seed.extra["target"])
+    lo = np.asarray(volume.origin)
+    points = lo + np.random.default_rng(0).uniform(-1, 3, (64, 3))
+    assert np.isfinite(bricks.sample(volume, points)).all()
+
+
 # name -> (seed maker, check, cases). Each count reaches, with room to spare, the first case that
 # hits each defect the fuzzers found in the code before its fix (docs/testing.md lists them); a long
 # run takes --fuzz-cases N.
@@ -732,6 +771,7 @@ FUZZERS = {
     "state": (_state_seeds, _state_check, 600),
     "preview": (_preview_seeds, _preview_check, 200),
     "vdb": (_vdb_seeds, _vdb_check, 400),
+    "bricks": (_bricks_seeds, _bricks_check, 300),
 }
 
 
@@ -846,7 +886,11 @@ def _where(exc: BaseException) -> str:
 def _keep(tmp: Path, name: str, seed: Seed, case: int, message: str) -> dict:
     """A rejected case, copied where the command line can read it: (argv, the path it must name)."""
     where = tmp / "cli" / f"{case}"
-    if name == "preview":   # the whole bake, with the case's JSON in it
+    if name == "bricks":    # the whole volume, with the case's file in it
+        shutil.copytree(seed.extra["root"], where, ignore=shutil.ignore_patterns("cli", "failure-*"))
+        argv = ["info", where / seed.extra["target"].name]
+        named = str(where)
+    elif name == "preview":   # the whole bake, with the case's JSON in it
         shutil.copytree(seed.extra["root"], where, ignore=shutil.ignore_patterns("cli", "failure-*", "preview.*"))
         target = where / seed.extra["target"].relative_to(seed.extra["root"])
         lut = where / "lut.ktx2"
