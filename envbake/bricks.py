@@ -218,9 +218,11 @@ def _quantise(values: np.ndarray, fmt: str) -> None:
 # -- lookups: what a shader computes with the sidecar's GLSL, in numpy ------------------------------
 
 def sample(volume: BrickVolume, points, chunk: int = 1 << 18) -> np.ndarray:
-    """float32 distances at world `points` (..., 3): the finest mip with a brick in the point's
-    cell, trilinear in the atlas as a GPU filters it; with no brick in any mip, the coarsest mip's
-    empty code, -/+ its band limit."""
+    """float32 distances at world `points` (..., 3), as the sidecar's `lookup` says: the finest mip
+    with a brick in the point's cell (trilinear in the atlas as a GPU filters it; r8: and the
+    distance inside its band, as r8 samples beyond it are clamped: the next mip, with twice the
+    band, knows them better); else the coarsest mip's (its brick's value, or -/+ its band limit
+    for an empty cell)."""
     points = np.asarray(points, np.float64)
     flat = points.reshape(-1, 3)
     out = np.empty(len(flat), np.float32)
@@ -230,19 +232,22 @@ def sample(volume: BrickVolume, points, chunk: int = 1 << 18) -> np.ndarray:
 
 
 def _sample_chunk(volume: BrickVolume, p: np.ndarray) -> np.ndarray:
-    out = np.full(len(p), np.nan, np.float32)
+    out = np.empty(len(p), np.float32)
     todo = np.arange(len(p))
     atlas_size = np.array(volume.atlas.shape[::-1])
     for mip in volume.mips:
         code, local = cell_codes(mip, volume.origin, p[todo])
+        d = np.where(code == CODE_INSIDE, np.float32(-mip.limit), np.float32(mip.limit))
         has = code < CODE_INSIDE
-        if mip is volume.mips[-1]:
-            out[todo[~has]] = np.where(code[~has] == CODE_INSIDE, -mip.limit, mip.limit)
         corner = np.stack([code & 1023, (code >> 10) & 1023, code >> 20], axis=1)[has].astype(np.float64)
         t = corner * SAMPLES + local[has]  # texel space: sample k of a brick at k
-        stored = trilinear(volume.atlas, t, atlas_size)
-        out[todo[has]] = stored * np.float32(mip.scale) + np.float32(mip.bias)
-        todo = todo[~has]
+        d[has] = trilinear(volume.atlas, t, atlas_size) * np.float32(mip.scale) + np.float32(mip.bias)
+        if mip is volume.mips[-1]:
+            done = np.ones(len(d), bool)
+        else:  # r8 bricks clamp their samples to the band: beyond it the next mip knows better
+            done = has & (np.abs(d) < mip.limit) if volume.format == "r8" else has
+        out[todo[done]] = d[done]
+        todo = todo[~done]
         if not len(todo):
             break
     return out
@@ -327,8 +332,9 @@ def describe(volume: BrickVolume, atlas: Path, indirection: list[Path]) -> dict:
                  for m, f in zip(volume.mips, indirection)],
         "glsl": GLSL,
         "glsl_distance": GLSL_DISTANCE,
-        "lookup": "finest mip first: the first whose cell holds a brick gives the distance; with none, the "
-                  "coarsest mip's empty code (-/+ its band_limit)",
+        "lookup": "finest mip first: the first with a brick in the cell gives the distance (r8: only if "
+                  "abs(distance) < band_limit, as r8 clamps its samples to the band); else the coarsest mip's "
+                  "distance (its brick's, or -/+ its band_limit for an empty cell)",
     }
 
 
@@ -388,8 +394,8 @@ def read(path) -> BrickVolume:
         first += mip.count
     if first > size_bricks[0] * size_bricks[1] * size_bricks[2]:
         raise fail(f"the mips hold {first} bricks, more than the atlas's {size_bricks}")
-    extra = {k: record[k] for k in ("sign_method", "negative_inside", "mesh", "bounds_min", "bounds_max")
-             if k in record}
+    extra = {k: record[k] for k in ("sign_method", "negative_inside", "mesh", "bounds_min", "bounds_max", "dims",
+                                    "voxel_size") if k in record}
     return BrickVolume(mips, atlas, fmt, band, extra)
 
 

@@ -166,7 +166,8 @@ def _sparse(mesh_path, output, options: SdfOptions, progress: Progress | None) -
     check_memory(stage, MeshExtent(np.array([grid.bounds_min, grid.bounds_max]), len(mesh.faces)), options,
                  "ktx2", mesh.name)
     volume = bricks.bake(mesh, options, progress, grid)
-    manifest = {"negative_inside": options.sign != "none", "sign_method": options.sign,
+    manifest = {"dims": list(grid.dims), "voxel_size": grid.voxel_size,  # the dense grid's: mip 0 holds it
+                "negative_inside": options.sign != "none", "sign_method": options.sign,
                 "bounds_min": list(grid.bounds_min), "bounds_max": list(grid.bounds_max),
                 "mesh": _mesh_record(mesh_path, mesh.report)}
     paths = bricks.write(volume, output, manifest)

@@ -227,3 +227,30 @@ def test_cli_sparse_files_and_refusals(tmp_path):
         proc = run_cli("sdf", mesh, "--sparse", "--resolution", 24, "-o", out / "x.ktx2", *args)
         assert proc.returncode == 2 and problem in proc.stderr, proc.stderr
         assert not any(out.iterdir()) and not (tmp_path / "x.dds").exists()
+
+
+@pytest.mark.parametrize("fmt", ["r16f", "r8"])
+def test_preview_draws_the_dense_volumes_shadows(tmp_path, fmt):
+    """envbake preview of a brick volume (looked up through its bricks) against the same mesh's dense
+    r16f volume: the same ground, the same hard shadow, and soft shadows within 0.05 of visibility
+    (r16f); r8 clamps every mip to its band, so a small k's wide penumbra, which reads distances
+    beyond the coarsest band, may differ more, and k >= 8 stays close."""
+    import envbake.preview as pv
+
+    mesh = meshes.load("spot")
+    sdf.sdf(mesh, tmp_path / "dense.ktx2", SdfOptions(resolution=48))
+    sdf.sdf(mesh, tmp_path / "bricks.ktx2", SdfOptions(resolution=48, sparse=True, format=fmt))
+    options = pv.PreviewOptions(width=320, height=192)
+    dense = pv.preview(tmp_path / "dense.ktx2", tmp_path / "dense.png", options)
+    sparse = pv.preview(tmp_path / "bricks.ktx2", tmp_path / "bricks.png", options)
+    assert sparse.figures["ground_pixels"] == dense.figures["ground_pixels"] > 10000
+    for name, layer in dense.layers.items():
+        a, b = layer[..., 3], sparse.layers[name][..., 3]
+        assert np.array_equal(a >= 0, b >= 0)
+        diff = np.abs(a - b)[a >= 0]
+        if fmt == "r16f" or name in ("hard", "k8", "k32"):
+            assert diff.max() <= (0.05 if fmt == "r16f" else 0.1), (name, diff.max())
+        assert diff.mean() <= (1e-3 if fmt == "r16f" or name != "k2" else 1e-2), (name, diff.mean())
+    assert sparse.figures["panels"]["hard"] == dense.figures["panels"]["hard"]
+    pixels = np.abs(sparse.image.astype(int) - dense.image.astype(int)).max(axis=-1)
+    assert np.mean(pixels > 8) <= (1e-3 if fmt == "r16f" else 2e-2)

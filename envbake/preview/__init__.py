@@ -87,6 +87,9 @@ def preview(path, output=None, options: PreviewOptions = PREVIEW_DEFAULTS,
 def _inputs(path: Path, kind: str, record: dict, options: PreviewOptions) -> list[Path]:
     """Every file the preview reads: the folder's files or the file and its sidecar, the LUT, the HDRI."""
     files = sorted(p for p in path.iterdir() if p.is_file()) if path.is_dir() else [path, containers.sidecar_path(path)]
+    if kind == "sdf" and record.get("sparse") == "bricks" and isinstance(record.get("mips"), list):
+        files += [path.with_name(m["file"]) for m in record["mips"]
+                  if isinstance(m, dict) and isinstance(m.get("file"), str) and Path(m["file"]).name == m["file"]]
     if options.lut:
         files += [Path(options.lut), containers.sidecar_path(options.lut)]
     if kind == "ibl" and isinstance(record.get("source"), dict) and isinstance(record["source"].get("path"), str):

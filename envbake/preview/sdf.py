@@ -68,6 +68,25 @@ def render(path: Path, record: dict, options: PreviewOptions, progress):
     return image, figures, layers
 
 
+def _brick_volume(path: Path, record: dict) -> np.ndarray:
+    from .. import bricks
+    from ..sdf import Grid
+
+    volume = bricks.read(path)
+    sidecar = containers.sidecar_path(path)
+    dims, h = record.get("dims"), volume.mips[0].grid.voxel_size
+    if not (isinstance(dims, list) and len(dims) == 3 and
+            all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= m for n, m in
+                zip(dims, volume.mips[0].grid.dims))):
+        raise InputError(sidecar, f"dims must be three voxel counts within mip 0's, not {dims!r}")
+    record.update(voxel_size=h, origin=list(volume.origin))  # what render() reads beside the volume
+    grid = Grid(tuple(dims), volume.origin, h, volume.origin, volume.origin)
+    out = bricks.dense(volume, grid)
+    if not (out <= h).any():
+        raise InputError(path, "has no surface (no distance at or below one voxel)")
+    return out
+
+
 def object_placement(volume: np.ndarray, origin: np.ndarray, h: float):
     """(ground_y, centre, radius): the plane under the object's lowest surface point (the first
     zero crossing of each vertical column, interpolated) and the object's bounding sphere."""
@@ -107,8 +126,12 @@ def camera(centre, radius, ground, aspect):
 
 def read_volume(path: Path, record: dict) -> np.ndarray:
     """The (nz, ny, nx) float32 distances of an envbake sdf output (KTX2, DDS or raw), decoded, after
-    checking what the sidecar says of them (a damaged sidecar fails here, naming itself)."""
+    checking what the sidecar says of them (a damaged sidecar fails here, naming itself). A brick
+    volume (--sparse) is looked up through its bricks at the dense grid's voxel centres, as a shader
+    reads it (envbake.bricks.sample: the finest mip holding the point, else the band's edge)."""
     sidecar = containers.sidecar_path(path)
+    if record.get("sparse") == "bricks":
+        return _brick_volume(path, record)
     dims, h, origin = record.get("dims"), record.get("voxel_size"), record.get("origin")
     if not (isinstance(dims, list) and len(dims) == 3 and
             all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in dims)):
