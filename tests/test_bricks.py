@@ -254,3 +254,25 @@ def test_preview_draws_the_dense_volumes_shadows(tmp_path, fmt):
     assert sparse.figures["panels"]["hard"] == dense.figures["panels"]["hard"]
     pixels = np.abs(sparse.image.astype(int) - dense.image.astype(int)).max(axis=-1)
     assert np.mean(pixels > 8) <= (1e-3 if fmt == "r16f" else 2e-2)
+
+
+def test_build_manifest_bakes_a_brick_volume(tmp_path):
+    """`envbake build` takes sparse, band and mips like every SdfOptions field: the same files, byte
+    for byte, as the command line writes; a second build has nothing to do."""
+    import hashlib
+
+    (tmp_path / "m").mkdir()
+    meshes.obj_path("bumpy-torus", tmp_path / "m")
+    (tmp_path / "envbake.toml").write_text('[[bake]]\nkind = "sdf"\ninputs = "m/*.obj"\noutput = "out/{stem}.ktx2"\n'
+                                           'resolution = 24\nsparse = true\nband = 3\nmips = 2\nformat = "r8"\n')
+    proc = run_cli("build", "--json", cwd=tmp_path, check=0)
+    doc = json.loads(proc.stdout)
+    assert doc["jobs"][0]["outputs"] == ["out/bumpy-torus.ktx2", "out/bumpy-torus.ktx2.json",
+                                         "out/bumpy-torus.mip0.ktx2", "out/bumpy-torus.mip1.ktx2"]
+    run_cli("sdf", "m/bumpy-torus.obj", "--sparse", "--resolution", 24, "--band", 3, "--mips", 2, "--format", "r8",
+            "-o", "ref/bumpy-torus.ktx2", "-q", cwd=tmp_path, check=0)
+    digest = lambda folder: {p.name: hashlib.sha256(p.read_bytes()).hexdigest()  # noqa: E731
+                             for p in sorted((tmp_path / folder).iterdir())}
+    assert digest("out") == digest("ref") and len(digest("out")) == 4
+    doc = json.loads(run_cli("build", "--json", cwd=tmp_path, check=0).stdout)
+    assert [j["status"] for j in doc["jobs"]] == ["skipped"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import glob
 import os
+import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -273,7 +274,10 @@ def _key_lines(text: str) -> dict[tuple[int | None, str | None], int]:
 
 
 def written_by(target: Path, path: Path) -> bool:
-    """Whether `path` is one a job with output `target` writes: the output, its sidecar or a file
-    inside it (a prefilter folder). A state file or cache entry naming any other path is damaged."""
+    """Whether `path` is one a job with output `target` writes: the output, its sidecar, a file
+    inside it (a prefilter folder) or a brick volume's indirection beside it (NAME.ktx2 ->
+    NAME.mip<m>.ktx2). A state file or cache entry naming any other path is damaged."""
     target, path = os.path.normpath(target), os.path.normpath(path)
+    if target.endswith(".ktx2") and re.fullmatch(re.escape(target[:-5]) + r"\.mip[0-9]+\.ktx2", path):
+        return True
     return path in (target, target + ".json") or path.startswith(target + os.sep)
