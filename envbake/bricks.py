@@ -39,6 +39,7 @@ CODE_INSIDE = 0xFFFFFFFE
 FIELD_BITS = 10          # bits of each atlas brick coordinate in a code
 MAX_ATLAS_BRICKS = 1 << FIELD_BITS  # per axis
 FORMATS = ("r8", "r16f")
+R8_TRUST = 0.99          # r8 lookups: a distance this close to the band's edge may be a clamped one
 
 # The sidecar's shader code, verbatim (tests/web/bricks.html runs exactly this string): a world
 # position -> the atlas texture coordinate of mip m, and the cell's code (>= 0xFFFFFFFEu: no brick,
@@ -220,7 +221,7 @@ def _quantise(values: np.ndarray, fmt: str) -> None:
 def sample(volume: BrickVolume, points, chunk: int = 1 << 18) -> np.ndarray:
     """float32 distances at world `points` (..., 3), as the sidecar's `lookup` says: the finest mip
     with a brick in the point's cell (trilinear in the atlas as a GPU filters it; r8: and the
-    distance inside its band, as r8 samples beyond it are clamped: the next mip, with twice the
+    distance inside 0.99 of its band, as r8 samples beyond it are clamped: the next mip, with twice the
     band, knows them better); else the coarsest mip's (its brick's value, or -/+ its band limit
     for an empty cell)."""
     points = np.asarray(points, np.float64)
@@ -245,7 +246,7 @@ def _sample_chunk(volume: BrickVolume, p: np.ndarray) -> np.ndarray:
         if mip is volume.mips[-1]:
             done = np.ones(len(d), bool)
         else:  # r8 bricks clamp their samples to the band: beyond it the next mip knows better
-            done = has & (np.abs(d) < mip.limit) if volume.format == "r8" else has
+            done = has & (np.abs(d) < np.float32(R8_TRUST * mip.limit)) if volume.format == "r8" else has
         out[todo[done]] = d[done]
         todo = todo[~done]
         if not len(todo):
@@ -333,8 +334,8 @@ def describe(volume: BrickVolume, atlas: Path, indirection: list[Path]) -> dict:
         "glsl": GLSL,
         "glsl_distance": GLSL_DISTANCE,
         "lookup": "finest mip first: the first with a brick in the cell gives the distance (r8: only if "
-                  "abs(distance) < band_limit, as r8 clamps its samples to the band); else the coarsest mip's "
-                  "distance (its brick's, or -/+ its band_limit for an empty cell)",
+                  "abs(distance) < 0.99 * band_limit, as r8 clamps its samples to the band); else the coarsest "
+                  "mip's distance (its brick's, or -/+ its band_limit for an empty cell)",
     }
 
 

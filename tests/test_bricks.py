@@ -8,6 +8,7 @@ that differs from the dense volume's.
 
 from __future__ import annotations
 
+import base64
 import json
 import shutil
 import subprocess
@@ -16,7 +17,7 @@ import numpy as np
 import pytest
 
 from envbake import bricks, ktx2, sdf
-from envbake.options import SdfOptions
+from envbake.options import PREVIEW_DEFAULTS, SdfOptions
 
 from . import meshes
 from .conftest import run_cli
@@ -276,3 +277,84 @@ def test_build_manifest_bakes_a_brick_volume(tmp_path):
     assert digest("out") == digest("ref") and len(digest("out")) == 4
     doc = json.loads(run_cli("build", "--json", cwd=tmp_path, check=0).stdout)
     assert [j["status"] for j in doc["jobs"]] == ["skipped"]
+
+
+# --- WebGL2: the files where a shader reads them ---------------------------------------------------
+
+def _webgl_run(tmp_path, fmt, corrupt=False):
+    """Spot as a brick volume and as a dense r16f volume (N = 40); the page's distances at points
+    (in the band, and anywhere in the grid) and its shadow pictures (k = 4) from both."""
+    from envbake.preview.sdf import camera, object_placement
+
+    from .web.browser import WEB, decode_f32, run_page
+
+    mesh = meshes.load("spot")
+    dense = sdf.sdf(mesh, tmp_path / "dense.ktx2", SdfOptions(resolution=40))
+    sdf.sdf(mesh, tmp_path / "b.ktx2", SdfOptions(resolution=40, sparse=True, format=fmt))
+    record = json.loads((tmp_path / "b.ktx2.json").read_text())
+    volume, grid = dense.volume, dense.grid
+    h = grid.voxel_size
+    lo = np.asarray(grid.origin)
+    hi = lo + np.asarray(grid.dims) * h
+    ground, centre, radius = object_placement(volume, lo, h)
+    width, height = 96, 64
+    eye, (right, up, fwd), tan_half = camera(centre, radius, ground, width / height)
+    rng = np.random.default_rng(2)
+    v = rng.uniform(0, np.asarray(grid.dims) - 1, (6000, 3))
+    corners = np.stack([volume[np.floor(v[:, 2]).astype(int) + dz, np.floor(v[:, 1]).astype(int) + dy,
+                               np.floor(v[:, 0]).astype(int) + dx] for dz, dy, dx in np.ndindex(2, 2, 2)], axis=1)
+    band = (np.abs(corners) < 0.9 * record["mips"][0]["band_limit"]).all(axis=1)
+    points = lo + (v + 0.5) * h
+    files = {"/b.ktx2": tmp_path / "b.ktx2", "/dense.ktx2": dense.path}
+    files.update({f"/{m['file']}": tmp_path / m["file"] for m in record["mips"]})
+    scene = dict(eye=list(eye), right=list(right), up=list(up), fwd=list(fwd), tan_half=tan_half, ground=ground,
+                 light=list(PREVIEW_DEFAULTS.light), k=4.0, lo=list(lo), hi=list(hi), width=width, height=height)
+    page_params = dict(atlas="/b.ktx2", mips=[dict(m, file="/" + m["file"]) for m in record["mips"]],
+                       origin=record["origin"], glsl=record["glsl"], glsl_distance=record["glsl_distance"],
+                       r8=fmt == "r8", dense="/dense.ktx2", voxel_size=h, corrupt=corrupt, scene=scene,
+                       points=base64.b64encode(np.column_stack([points, np.zeros(len(points))]).astype("<f4")
+                                               .tobytes()).decode())
+    files["/params.json"] = json.dumps(page_params).encode()
+    got = run_page(WEB / "bricks.html", files)
+    values = decode_f32(got["values"]).reshape(-1, 4)
+    pictures = [decode_f32(got[k]).reshape(height, width, 4) for k in ("bricks", "dense")]
+    return dict(record=record, volume=volume, v=v, band=band, points=points, values=values, pictures=pictures,
+                bricks=bricks.read(tmp_path / "b.ktx2"), h=h)
+
+
+@pytest.mark.browser
+@pytest.mark.parametrize("fmt", ["r8", "r16f"])
+def test_webgl_sphere_tracer_reads_the_bricks_through_the_sidecars_glsl(tmp_path, fmt):
+    """Headless Chromium: the atlas (R8 / R16F, LINEAR) and the indirections (R32UI) uploaded as
+    TEXTURE_3D, looked up with the sidecar's GLSL. In the band its distances are trilinear filtering
+    of the dense bake within the encoding's step (and 1/256 of the corners' spread: a GPU's filter
+    weights); everywhere they are envbake.bricks.sample's; its soft-shadow picture is the dense
+    volume's. With every brick offset by one along x (the negative control) both break."""
+    from .web.browser import require_browser
+
+    require_browser()
+    r = _webgl_run(tmp_path, fmt)
+    m = r["record"]["mips"][0]
+    step = 0.5 * m["scale"] / 255 if fmt == "r8" else 0.0
+    limit = m["band_limit"]
+    want = trilinear(np.clip(r["volume"], -limit, limit).astype(np.float64) if fmt == "r8" else r["volume"], r["v"])
+    corners_spread = 2 * limit
+    bar = step + 2.0 ** -10 * np.abs(want) + corners_spread / 256 + 1e-6
+    got = r["values"][:, 0]
+    assert r["band"].sum() > 500
+    assert np.all(np.abs(got - want)[r["band"]] <= bar[r["band"]]), np.max(np.abs(got - want)[r["band"]]) / r["h"]
+    mine = bricks.sample(r["bricks"], r["points"])
+    assert np.mean(np.abs(got - mine) <= 2 * step + 1e-3 * r["h"] + corners_spread / 256) > 0.99
+    bricks_vis, dense_vis = (p[..., 0] for p in r["pictures"])
+    ground = (bricks_vis >= 0) & (dense_vis >= 0)
+    assert ground.sum() > 0.3 * bricks_vis.size and np.mean((bricks_vis >= 0) != (dense_vis >= 0)) < 0.01
+    diff = np.abs(bricks_vis - dense_vis)[ground]
+    assert np.mean(diff) < 0.01 and np.mean(diff > 0.1) < 0.01, (np.mean(diff), np.mean(diff > 0.1))
+    assert np.mean(dense_vis[ground] < 0.95) > 0.02  # the picture has a shadow to compare
+
+    bad = _webgl_run(tmp_path / "bad" if (tmp_path / "bad").mkdir() is None else tmp_path, fmt, corrupt=True)
+    off = np.abs(bad["values"][:, 0] - want)[bad["band"]] > bar[bad["band"]]
+    assert np.mean(off) > 0.3
+    bad_vis, bad_dense = (p[..., 0] for p in bad["pictures"])
+    assert np.array_equal(bad_dense, dense_vis)
+    assert np.mean(np.abs(bad_vis - dense_vis) > 0.1) > 0.01
