@@ -358,3 +358,11 @@ def test_webgl_sphere_tracer_reads_the_bricks_through_the_sidecars_glsl(tmp_path
     bad_vis, bad_dense = (p[..., 0] for p in bad["pictures"])
     assert np.array_equal(bad_dense, dense_vis)
     assert np.mean(np.abs(bad_vis - dense_vis) > 0.1) > 0.01
+
+
+def test_readme_states_the_sidecars_glsl():
+    """The README's shader code is the sidecar's, character for character."""
+    from .conftest import ROOT
+
+    text = (ROOT / "README.md").read_text()
+    assert bricks.GLSL in text and bricks.GLSL_DISTANCE in text
