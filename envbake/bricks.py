@@ -175,13 +175,10 @@ def build(band_list: list[bands.Band], fmt: str, name="mesh") -> BrickVolume:
 
 
 def band_of(mesh, options, grid: Grid, half_width: float, progress=None) -> bands.Band:
-    """The band of `mesh` on `grid` (whole bricks). Cut from a dense bake of the grid until
-    envbake.band computes the band alone (issue 28, item 3)."""
+    """The band of `mesh` on `grid` (whole bricks, stride 7). Cut from a dense bake of the grid for
+    now: the one place envbake.band's own band bake (issue 28, item 3) takes over."""
     from . import sdf
 
-    bake_band = getattr(bands, "bake_band", None)
-    if bake_band is not None:
-        return bake_band(mesh, options, grid=grid, half_width=half_width, stride=CELLS, progress=progress)
     volume, _ = sdf.bake(mesh, options, progress, grid)
     return bands.from_dense(volume, grid, half_width, CELLS, SAMPLES)
 
