@@ -343,9 +343,9 @@ def write(volume: BrickVolume, output, manifest: dict | None = None) -> list[Pat
     from .texture import Texture
 
     atlas, indirection, sidecar = file_names(output, len(volume.mips))
-    ktx2.write(atlas, Texture("3d", [volume.atlas[..., None]], volume.format))
-    for mip, path in zip(volume.mips, indirection):
+    for mip, path in zip(volume.mips, indirection):  # a failure then takes back the small files
         ktx2.write(path, Texture("3d", [mip.codes[..., None]], "r32ui"))
+    ktx2.write(atlas, Texture("3d", [volume.atlas[..., None]], volume.format))
     record = {"envbake_version": __version__, **describe(volume, atlas, indirection), **(manifest or {})}
     write_json(sidecar, record)
     return [atlas, *indirection, sidecar]

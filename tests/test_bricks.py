@@ -366,3 +366,16 @@ def test_readme_states_the_sidecars_glsl():
 
     text = (ROOT / "README.md").read_text()
     assert bricks.GLSL in text and bricks.GLSL_DISTANCE in text
+
+
+def test_a_failed_write_takes_back_every_file_of_the_volume(tmp_path):
+    """The indirections are in place when the atlas passes a 100 kB file-size limit: one line
+    naming the atlas, and nothing of the volume left."""
+    from .test_limits import _one_error_line, _run_limited
+
+    mesh = meshes.obj_path("bumpy-torus", tmp_path)
+    (tmp_path / "out").mkdir()
+    proc = _run_limited(100_000, "sdf", mesh, "--sparse", "--resolution", 40, "-o", tmp_path / "out" / "t.ktx2",
+                        cwd=tmp_path)
+    _one_error_line(proc, f"{tmp_path / 'out' / 't.ktx2'}: cannot write: File too large")
+    assert list((tmp_path / "out").iterdir()) == []
