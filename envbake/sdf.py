@@ -158,7 +158,9 @@ def _sparse(mesh_path, output, options: SdfOptions, progress: Progress | None) -
 
     if options.format not in bricks.FORMATS:
         raise OptionError(f"--sparse stores --format r8 or r16f, not {options.format}")
-    container_for(output, options.container, ("ktx2",))
+    container = container_for(output, options.container, SDF_CONTAINERS)
+    if container != "ktx2":
+        raise OptionError(f"{output}: --sparse writes KTX2 files (the atlas NAME.ktx2, NAME.mip<m>.ktx2), not {container}")
     atlas, indirection, sidecar = bricks.file_names(output, options.mips)
     stage = STAGES["sdf"]
     mesh = open_input(stage, mesh_path, options, [atlas, *indirection, sidecar], "ktx2")
