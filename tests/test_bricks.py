@@ -379,3 +379,20 @@ def test_a_failed_write_takes_back_every_file_of_the_volume(tmp_path):
                         cwd=tmp_path)
     _one_error_line(proc, f"{tmp_path / 'out' / 't.ktx2'}: cannot write: File too large")
     assert list((tmp_path / "out").iterdir()) == []
+
+
+def test_r32ui_texels_round_trip_exactly(tmp_path):
+    """Indirection codes are integers beyond float32's 24 bits: stored and read back as uint32."""
+    from envbake import formats
+    from envbake.texture import Texture
+
+    codes = np.array([0, 1, 1023 | 1023 << 10 | 1023 << 20, (1 << 24) + 1, INSIDE, OUTSIDE], np.uint32)
+    data = bytes(formats.encode("r32ui", codes[:, None]))
+    assert data == codes.astype("<u4").tobytes()
+    assert np.array_equal(formats.decode("r32ui", data, (6, 1))[:, 0], codes)
+    with pytest.raises(ValueError, match="unsigned integers"):
+        formats.encode("r32ui", codes[:, None].astype(np.float32))
+    texture = Texture("3d", [codes.reshape(1, 2, 3, 1)], "r32ui")
+    back = ktx2.read(ktx2.write(tmp_path / "c.ktx2", texture))
+    assert back.format == "r32ui" and back.levels[0].dtype == np.uint32
+    assert np.array_equal(back.levels[0], texture.levels[0])
