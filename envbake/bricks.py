@@ -22,6 +22,7 @@ docs/bricks.md has the numbers behind these choices.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -430,7 +431,7 @@ def _read_mip(path: Path, entry: dict, level: int, origin, band, first, size_bri
 def _read_texture(path: Path, fmt: str, fail):
     from . import containers
 
-    if not path.is_file():
+    if not os.path.isfile(path):  # False, not OSError, for a name too long for the file system
         raise fail(f"names {path.name}, which is missing")
     data = containers.read(path)
     if data.kind != "3d" or data.format != fmt or not data.levels:

@@ -618,7 +618,7 @@ PREVIEW_SLACK = 96 << 20   # a preview's own buffers (pictures, HDRI tables, ker
 
 
 def _preview_seeds(tmp: Path) -> list[Seed]:
-    """Real outputs of tiny bakes: an IBL folder, a LUT, an SDF volume as KTX2 and as raw."""
+    """Real outputs of tiny bakes: an IBL folder, a LUT, an SDF volume as KTX2, as raw and as bricks."""
     from .test_preview import tiny_bakes
 
     tiny_bakes(tmp)
@@ -627,7 +627,8 @@ def _preview_seeds(tmp: Path) -> list[Seed]:
                                   ("LUT sidecar (--lut of the IBL)", "sky_ibl", "lut.ktx2.json"),
                                   ("LUT sidecar", "lut.ktx2", "lut.ktx2.json"),
                                   ("SDF sidecar", "tet.ktx2", "tet.ktx2.json"),
-                                  ("raw SDF sidecar", "tet.raw", "tet.raw.json")):
+                                  ("raw SDF sidecar", "tet.raw", "tet.raw.json"),
+                                  ("brick volume sidecar", "tetb.ktx2", "tetb.ktx2.json")):
         seeds.append(Seed(name, (tmp / sidecar).read_bytes(), tmp / sidecar, kind="json",
                           extra={"target": tmp / target, "root": tmp}))
     return seeds

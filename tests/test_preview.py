@@ -299,7 +299,8 @@ PREVIEW = dict(width=160, height=96, columns=6, samples=4)   # the smallest a LU
 
 def tiny_bakes(tmp: Path) -> None:
     """Real outputs of tiny bakes in `tmp`: an IBL folder (sky_ibl), a LUT (lut.ktx2), an SDF volume
-    as KTX2 and as raw (tet.ktx2, tet.raw), each with its sidecar."""
+    as KTX2 and as raw (tet.ktx2, tet.raw) and as a brick volume (tetb.ktx2, tetb.mip0/1.ktx2), each
+    with its sidecar."""
     import envbake
 
     from .test_cubemap import write_image
@@ -311,6 +312,8 @@ def tiny_bakes(tmp: Path) -> None:
     (tmp / "tet.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
     envbake.sdf(str(tmp / "tet.obj"), str(tmp / "tet.ktx2"), envbake.SdfOptions(resolution=8, padding=1))
     envbake.sdf(str(tmp / "tet.obj"), str(tmp / "tet.raw"), envbake.SdfOptions(resolution=8, padding=1, container="raw"))
+    envbake.sdf(str(tmp / "tet.obj"), str(tmp / "tetb.ktx2"), envbake.SdfOptions(resolution=8, padding=1, sparse=True,
+                                                                               mips=2))
 
 
 @pytest.fixture(scope="module")
@@ -342,9 +345,16 @@ def _edit_json(path: Path, edit):
     ("tet.raw", "tet.raw.json", lambda r: r.update(format="r8"), "holds 1024 bytes"),
     ("lut.ktx2", "lut.ktx2.json", lambda r: r.update(channels=None, axes=math.nan), "not valid JSON"),
     ("lut.ktx2", "lut.ktx2.json", lambda r: r.update(channels=[1, 2]), "channels must be a list of two names"),
+    ("tetb.ktx2", "tetb.ktx2.json", lambda r: r["mips"][1].update(file="../tet.ktx2"), "mips.1..file must be a file"),
+    ("tetb.ktx2", "tetb.ktx2.json", lambda r: r["mips"][0].update(first=1), "first must be 0"),
+    ("tetb.ktx2", "tetb.ktx2.json", lambda r: r.update(dims=[9, 9, 90]), "dims must be three voxel counts within"),
+    ("tetb.ktx2", "tetb.ktx2.json", lambda r: r["mips"][0].update(bricks=[1, 1, 2]), "is .* cells, the sidecar says"),
+    ("sky_ibl", "sky_ibl/manifest.json", lambda r: r["irradiance"].update(file="a" * 300), "no such file"),
+    ("tetb.ktx2", "tetb.ktx2.json", lambda r: r["mips"][0].update(file="a" * 300), "which is missing"),
 ], ids=["no specular file", "irradiance file .", "ndf a list", "rotate a string", "source missing", "origin of 2",
         "kind a list", "voxel size beyond float32", "no surface", "bias a list", "negative dims", "format a list",
-        "raw size", "NaN in JSON", "channels numbers"])
+        "raw size", "NaN in JSON", "channels numbers", "brick mip file elsewhere", "brick mip first",
+        "brick dims beyond mip 0", "brick cells", "irradiance name too long", "brick mip name too long"])
 def test_preview_refuses_a_damaged_sidecar_naming_it(preview_bakes, tmp_path, target, sidecar, edit, problem):
     """Each of these crashed (KeyError, TypeError, a broadcast or reshape error), wrote NaN into the
     figures, or named no file ('volume: has no surface')."""

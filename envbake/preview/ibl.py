@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -368,7 +369,7 @@ def _ibl_record(manifest_path: Path, manifest: dict):
         if not (isinstance(file, str) and file not in ("", ".", "..") and Path(file).name == file):
             raise bad(f"{name}.file must name a file in its folder, not {file!r}")
         files[name] = manifest_path.parent / file
-        if not files[name].is_file():
+        if not os.path.isfile(files[name]):  # False, not OSError, for a name too long for the file system
             raise InputError(files[name], f"no such file (the {name} cube of {manifest_path.parent})")
     ndf = manifest["specular"].get("ndf", "ggx")
     if not (isinstance(ndf, str) and ndf in NDFS):
