@@ -181,7 +181,31 @@ def band_of(mesh, options, grid: Grid, half_width: float, progress=None) -> band
     from . import sdf
 
     volume, _ = sdf.bake(mesh, options, progress, grid)
-    return bands.from_dense(volume, grid, half_width, CELLS, SAMPLES)
+    return cut_band(volume, grid, half_width)
+
+
+def cut_band(volume: np.ndarray, grid: Grid, half_width: float) -> bands.Band:
+    """envbake.band.from_dense(volume, grid, half_width, 7, 8), a layer of bricks at a time: its
+    temporaries are one layer's (from_dense's |volume| over every brick's samples is 1.5 times
+    the volume, in float32)."""
+    bx, by, bz = bands.blocks_for(grid.dims, CELLS, SAMPLES)
+    limit = np.float32(half_width * grid.voxel_size)
+    inside = np.empty((bz, by, bx), bool)
+    coords, values = [], []
+    for z in range(bz):
+        near = np.abs(volume[CELLS * z:CELLS * z + SAMPLES]) < limit  # (8, ny, nx)
+        s0, s1, s2 = near.strides
+        view = np.lib.stride_tricks.as_strided(near, (by, bx, SAMPLES, SAMPLES, SAMPLES),
+                                               (CELLS * s1, CELLS * s2, s0, s1, s2), writeable=False)
+        y, x = np.nonzero(view.any(axis=(2, 3, 4)))
+        inside[z] = volume[CELLS * z, 0:CELLS * by:CELLS, 0:CELLS * bx:CELLS] < 0
+        coords.append(np.stack([x, y, np.full_like(x, z)], axis=1))
+        for yy, xx in zip(y, x):
+            values.append(volume[CELLS * z:CELLS * z + SAMPLES, CELLS * yy:CELLS * yy + SAMPLES,
+                                 CELLS * xx:CELLS * xx + SAMPLES])
+    stacked = np.stack(values).astype(np.float32) if values else np.zeros((0,) + (SAMPLES,) * 3, np.float32)
+    return bands.Band(grid, float(half_width), CELLS, SAMPLES, np.concatenate(coords).astype(np.int32), stacked,
+                      inside)
 
 
 def bake(mesh, options, progress=None, grid: Grid | None = None) -> BrickVolume:
