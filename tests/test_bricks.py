@@ -407,3 +407,32 @@ def test_cut_band_is_from_dense(baked):
         a, b = bricks.cut_band(d, grid, 3.0), band.from_dense(d, grid, 3.0, 7, 8)
         assert np.array_equal(a.coords, b.coords) and np.array_equal(a.values, b.values)
         assert np.array_equal(a.inside, b.inside) and len(a.coords) > 0
+
+
+def test_r16f_beyond_half_floats_range_stores_a_power_of_two_scale(tmp_path):
+    """A mesh a millionth of a unit across: voxels below half's smallest normal (2^-14), so r16f
+    stores multiples of a power of two near the voxel size, and the samples still decode to the
+    dense bake's within half a float's rounding of that unit."""
+    from envbake.mesh import from_arrays
+
+    vertices, faces = meshes.arrays("bumpy-torus")
+    mesh = from_arrays(vertices * 1e-6, faces)
+    result = sdf.sdf(mesh, tmp_path / "tiny.ktx2", SdfOptions(resolution=24, sparse=True, mips=2))
+    volume = bricks.read(tmp_path / "tiny.ktx2")
+    for mip in volume.mips:
+        assert mip.scale == 2.0 ** np.floor(np.log2(mip.grid.voxel_size)) and mip.bias == 0.0
+        d, _ = sdf.bake(mesh, SdfOptions(format="r32f"), grid=replace_grid(mip.grid, result))
+        cells = np.argwhere(mip.codes < INSIDE)
+        for z, y, x in cells[:20]:
+            code = int(mip.codes[z, y, x])
+            cx, cy, cz = code & 1023, (code >> 10) & 1023, code >> 20
+            got = volume.atlas[8 * cz:8 * cz + 8, 8 * cy:8 * cy + 8, 8 * cx:8 * cx + 8] * mip.scale
+            want = d[7 * z:7 * z + 8, 7 * y:7 * y + 8, 7 * x:7 * x + 8]
+            assert np.all(np.abs(got - want) <= np.abs(want) * 2.0 ** -11 + mip.scale * 2.0 ** -24)
+
+
+def replace_grid(grid, result):
+    """A mip's grid with the bake's bounds (the kernels' frame is centred on them)."""
+    import dataclasses
+
+    return dataclasses.replace(grid, bounds_min=result.grid.bounds_min, bounds_max=result.grid.bounds_max)
