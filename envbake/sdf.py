@@ -153,9 +153,14 @@ def _mesh_record(mesh_path, report: dict) -> dict:
 
 
 def _sparse(mesh_path, output, options: SdfOptions, progress: Progress | None) -> SdfResult:
-    """--sparse: the brick volume (envbake.bricks): an atlas, an indirection per mip, a sidecar."""
+    """--sparse: the brick volume (envbake.bricks): an atlas, an indirection per mip, a sidecar. The
+    padding is at least the band (as for a .vdb), so mip 0's band is whole."""
+    import dataclasses
+
     from . import bricks
 
+    half_width = bricks.DEFAULT_BAND if options.band is None else float(options.band)
+    options = dataclasses.replace(options, padding=max(options.padding, math.ceil(half_width)))
     if options.format not in bricks.FORMATS:
         raise OptionError(f"--sparse stores --format r8 or r16f, not {options.format}")
     container = container_for(output, options.container, SDF_CONTAINERS)

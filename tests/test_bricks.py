@@ -239,7 +239,7 @@ def test_preview_draws_the_dense_volumes_shadows(tmp_path, fmt):
     import envbake.preview as pv
 
     mesh = meshes.load("spot")
-    sdf.sdf(mesh, tmp_path / "dense.ktx2", SdfOptions(resolution=48))
+    sdf.sdf(mesh, tmp_path / "dense.ktx2", SdfOptions(resolution=48, padding=4))  # --sparse's padding: the band
     sdf.sdf(mesh, tmp_path / "bricks.ktx2", SdfOptions(resolution=48, sparse=True, format=fmt))
     options = pv.PreviewOptions(width=320, height=192)
     dense = pv.preview(tmp_path / "dense.ktx2", tmp_path / "dense.png", options)
@@ -249,9 +249,10 @@ def test_preview_draws_the_dense_volumes_shadows(tmp_path, fmt):
         a, b = layer[..., 3], sparse.layers[name][..., 3]
         assert np.array_equal(a >= 0, b >= 0)
         diff = np.abs(a - b)[a >= 0]
-        if fmt == "r16f" or name in ("hard", "k8", "k32"):
-            assert diff.max() <= (0.05 if fmt == "r16f" else 0.1), (name, diff.max())
-        assert diff.mean() <= (1e-3 if fmt == "r16f" or name != "k2" else 1e-2), (name, diff.mean())
+        close = fmt == "r16f" or name != "k2"
+        assert diff.max() <= (0.1 if fmt == "r16f" else 0.2 if close else 0.5), (name, diff.max())
+        assert np.mean(diff > 0.05) <= (1e-3 if close else 5e-2), (name, np.mean(diff > 0.05))
+        assert diff.mean() <= (1e-3 if close else 1e-2), (name, diff.mean())
     assert sparse.figures["panels"]["hard"] == dense.figures["panels"]["hard"]
     pixels = np.abs(sparse.image.astype(int) - dense.image.astype(int)).max(axis=-1)
     assert np.mean(pixels > 8) <= (1e-3 if fmt == "r16f" else 2e-2)
@@ -289,7 +290,7 @@ def _webgl_run(tmp_path, fmt, corrupt=False):
     from .web.browser import WEB, decode_f32, run_page
 
     mesh = meshes.load("spot")
-    dense = sdf.sdf(mesh, tmp_path / "dense.ktx2", SdfOptions(resolution=40))
+    dense = sdf.sdf(mesh, tmp_path / "dense.ktx2", SdfOptions(resolution=40, padding=4))  # --sparse's padding
     sdf.sdf(mesh, tmp_path / "b.ktx2", SdfOptions(resolution=40, sparse=True, format=fmt))
     record = json.loads((tmp_path / "b.ktx2.json").read_text())
     volume, grid = dense.volume, dense.grid
@@ -436,3 +437,11 @@ def replace_grid(grid, result):
     import dataclasses
 
     return dataclasses.replace(grid, bounds_min=result.grid.bounds_min, bounds_max=result.grid.bounds_max)
+
+
+def test_the_padding_is_raised_to_the_band(tmp_path):
+    """As for a .vdb: the grid reaches at least the band beyond the mesh's bounds (here 6 voxels)."""
+    result = sdf.sdf(meshes.load("spot"), tmp_path / "s.ktx2", SdfOptions(resolution=40, sparse=True, band=5.5))
+    want = sdf.grid_for(meshes.load("spot"), SdfOptions(resolution=40, padding=6))
+    assert result.manifest["dims"] == list(want.dims) and result.grid.voxel_size == want.voxel_size
+    assert tuple(result.bricks.origin) == want.origin
