@@ -85,7 +85,8 @@ class Mip:
 class BrickVolume:
     mips: list[Mip]
     atlas: np.ndarray
-    """(D, H, W) stored values as float32 (r8: 0..1; r16f: distance / scale), 8 samples a brick."""
+    """(D, H, W) the stored texels, 8 samples a brick: r8 uint8 (value = texel / 255), r16f float16
+    (value = texel); distance = value * scale + bias."""
     format: str
     band: float
     """Half-width in voxels of each mip's own voxels."""
@@ -99,6 +100,11 @@ class BrickVolume:
     @property
     def origin(self) -> tuple[float, float, float]:
         return self.mips[0].grid.origin
+
+    @property
+    def unit(self) -> float:
+        """The value of one stored texel step (what a GPU's UNORM8 or half fetch returns per unit)."""
+        return 1.0 / 255.0 if self.format == "r8" else 1.0
 
 
 def mip_grids(grid: Grid, mips: int) -> list[Grid]:
@@ -141,38 +147,54 @@ def encoding_for(fmt: str, band_voxels: float, h: float, reach: float, name="mes
     return scale, 0.0
 
 
-def build(band_list: list[bands.Band], fmt: str, name="mesh") -> BrickVolume:
-    """Pack the mips' bands (mip m's at voxel size h * 2^m, stride 7, size 8) into one atlas and
-    an indirection per mip."""
+def build(band_list, fmt: str, name="mesh") -> BrickVolume:
+    """Pack the mips' bands (mip m's at voxel size h * 2^m, stride 7, size 8; any iterable, each
+    band dropped once encoded) into one atlas of stored texels and an indirection per mip."""
     if fmt not in FORMATS:
         raise OptionError(f"--sparse stores --format r8 or r16f, not {fmt}")
-    total = sum(len(b.coords) for b in band_list)
-    wb, hb, db = atlas_layout(total)
-    slots = np.empty((db * hb * wb, SAMPLES, SAMPLES, SAMPLES), np.float32)
-    slots[total:] = 1.0 if fmt == "r8" else 0.0  # never referenced: no code points at them
-    mips, first = [], 0
+    encoded, mips, half_width = [], [], None
     for level, b in enumerate(band_list):
         if (b.stride, b.size) != (CELLS, SAMPLES):
             raise ValueError(f"mip {level}: a band of stride {b.stride}, size {b.size} is not bricks")
-        h = b.grid.voxel_size
         count = len(b.coords)
-        values = b.values
-        lo = float(values.min()) if count else 0.0
-        hi = float(values.max()) if count else 0.0
-        scale, bias = encoding_for(fmt, b.half_width, h, max(-lo, hi), name)
-        slots[first:first + count] = (values - np.float32(bias)) / np.float32(scale) if (scale, bias) != (1.0, 0.0) \
-            else values
-        index = np.arange(first, first + count, dtype=np.uint32)
-        x, y, z = index % wb, index // wb % hb, index // (wb * hb)
-        codes = np.where(b.inside, np.uint32(CODE_INSIDE), np.uint32(CODE_OUTSIDE)).astype(np.uint32)
-        cx, cy, cz = b.coords.T
-        codes[cz, cy, cx] = x | (y << FIELD_BITS) | (z << 2 * FIELD_BITS)
-        mips.append(Mip(level, b.grid, codes, first, count, scale, bias, b.limit(), lo, hi))
-        first += count
-    _quantise(slots, fmt)
+        lo, hi = (float(b.values.min()), float(b.values.max())) if count else (0.0, 0.0)
+        scale, bias = encoding_for(fmt, b.half_width, b.grid.voxel_size, max(-lo, hi), name)
+        encoded.append(_encode(b.values, fmt, scale, bias))
+        first = sum(m.count for m in mips)
+        mips.append(Mip(level, b.grid, _codes(b, first), first, count, scale, bias, b.limit(), lo, hi))
+        half_width = b.half_width
+    total = sum(m.count for m in mips)
+    wb, hb, db = atlas_layout(total)
+    slots = np.empty((db * hb * wb, SAMPLES, SAMPLES, SAMPLES), encoded[0].dtype)
+    slots[total:] = 255 if fmt == "r8" else 0  # never referenced: no code points at them
+    for mip, blocks in zip(mips, encoded):
+        slots[mip.first:mip.first + mip.count] = blocks
+    del encoded
+    for mip in mips:  # the codes name atlas coordinates, now that the layout is known
+        full = mip.codes < CODE_INSIDE
+        index = mip.codes[full]
+        mip.codes[full] = index % wb | (index // wb % hb) << FIELD_BITS | (index // (wb * hb)) << 2 * FIELD_BITS
     atlas = slots.reshape(db, hb, wb, SAMPLES, SAMPLES, SAMPLES).transpose(0, 3, 1, 4, 2, 5)
     atlas = np.ascontiguousarray(atlas).reshape(db * SAMPLES, hb * SAMPLES, wb * SAMPLES)
-    return BrickVolume(mips, atlas, fmt, float(band_list[0].half_width))
+    return BrickVolume(mips, atlas, fmt, float(half_width))
+
+
+def _codes(b: bands.Band, first: int) -> np.ndarray:
+    """uint32 (Bz, By, Bx): the empty codes, and each band block's atlas index (first, first + 1, ...)."""
+    codes = np.where(b.inside, np.uint32(CODE_INSIDE), np.uint32(CODE_OUTSIDE)).astype(np.uint32)
+    cx, cy, cz = b.coords.T
+    codes[cz, cy, cx] = np.arange(first, first + len(b.coords), dtype=np.uint32)
+    return codes
+
+
+def _encode(values: np.ndarray, fmt: str, scale: float, bias: float) -> np.ndarray:
+    """The texels the file holds for distances `values`: r8 as uint8 (round((d - bias) / scale * 255),
+    clamped), r16f as IEEE half (d / scale)."""
+    v = (values - np.float32(bias)) / np.float32(scale) if (scale, bias) != (1.0, 0.0) else values
+    if fmt == "r8":
+        return np.round(np.clip(v, 0.0, 1.0) * np.float32(255.0)).astype(np.uint8)
+    from .formats import HALF_MAX
+    return np.clip(v, -HALF_MAX, HALF_MAX).astype(np.float16)
 
 
 def band_of(mesh, options, grid: Grid, half_width: float, progress=None) -> bands.Band:
@@ -216,26 +238,15 @@ def bake(mesh, options, progress=None, grid: Grid | None = None) -> BrickVolume:
     half_width = DEFAULT_BAND if options.band is None else float(options.band)
     grids = mip_grids(grid, options.mips)
     weights = [g.dims[0] * g.dims[1] * g.dims[2] for g in grids]  # progress: voxels, mip by mip
-    band_list = []
-    for level, g in enumerate(grids):
-        before = sum(weights[:level])
-        step = None if progress is None else \
-            (lambda d, t, before=before, w=weights[level]: progress(before + w * d // max(t, 1), sum(weights)))
-        band_list.append(band_of(mesh, options, g, half_width, step))
-    return build(band_list, options.format, getattr(mesh, "name", "mesh"))
 
+    def bands_by_mip():  # one at a time: build() encodes each and lets it go
+        for level, g in enumerate(grids):
+            before = sum(weights[:level])
+            step = None if progress is None else \
+                (lambda d, t, before=before, w=weights[level]: progress(before + w * d // max(t, 1), sum(weights)))
+            yield band_of(mesh, options, g, half_width, step)
 
-def _quantise(values: np.ndarray, fmt: str) -> None:
-    """In place: the values the file will hold (r8: k / 255, clamped to 0..1; r16f: IEEE half)."""
-    if fmt == "r8":
-        np.clip(values, 0.0, 1.0, out=values)
-        np.multiply(values, np.float32(255.0), out=values)
-        np.round(values, out=values)
-        np.divide(values, np.float32(255.0), out=values)
-    else:
-        from .formats import HALF_MAX
-        np.clip(values, -HALF_MAX, HALF_MAX, out=values)
-        values[...] = values.astype(np.float16)
+    return build(bands_by_mip(), options.format, getattr(mesh, "name", "mesh"))
 
 
 # -- lookups: what a shader computes with the sidecar's GLSL, in numpy ------------------------------
@@ -264,7 +275,8 @@ def _sample_chunk(volume: BrickVolume, p: np.ndarray) -> np.ndarray:
         has = code < CODE_INSIDE
         corner = np.stack([code & 1023, (code >> 10) & 1023, code >> 20], axis=1)[has].astype(np.float64)
         t = corner * SAMPLES + local[has]  # texel space: sample k of a brick at k
-        d[has] = trilinear(volume.atlas, t, atlas_size) * np.float32(mip.scale) + np.float32(mip.bias)
+        value = trilinear(volume.atlas, t, atlas_size) * np.float32(volume.unit)
+        d[has] = value * np.float32(mip.scale) + np.float32(mip.bias)
         if mip is volume.mips[-1]:
             done = np.ones(len(d), bool)
         else:  # r8 bricks clamp their samples to the band: beyond it the next mip knows better
@@ -404,11 +416,13 @@ def read(path) -> BrickVolume:
     if not (isinstance(entries, list) and 1 <= len(entries) <= 16 and all(isinstance(e, dict) for e in entries)):
         raise fail("mips must be a list of 1 to 16 tables")
     atlas_file = _read_texture(path, fmt, fail)
-    atlas = np.asarray(atlas_file.levels[0][..., 0], np.float32)
-    if any(n % SAMPLES for n in atlas.shape):
-        raise fail(f"the atlas {atlas.shape[::-1]} is not whole bricks of {SAMPLES}")
-    if not np.isfinite(atlas).all():
+    level = atlas_file.levels[0][..., 0]
+    if any(n % SAMPLES for n in level.shape):
+        raise fail(f"the atlas {level.shape[::-1]} is not whole bricks of {SAMPLES}")
+    if not np.isfinite(level).all():
         raise InputError(path, "holds NaN or infinite values")
+    # the stored texels again (the reader decodes to float32: exact for both)
+    atlas = np.round(level * 255.0).astype(np.uint8) if fmt == "r8" else level.astype(np.float16)
     size_bricks = [n // SAMPLES for n in atlas.shape[::-1]]
     mips, first = [], 0
     for level, entry in enumerate(entries):

@@ -2,7 +2,8 @@
 
 `encode(name, array)` turns float32 texels (channels last) into the format's bytes, little-endian,
 rounding to nearest and clamping to the format's finite range (never Inf, never above its maximum);
-a half format also takes float16 texels that are already encoded that way (to_half's output).
+a half format also takes float16 texels that are already encoded that way (to_half's output), r8
+its uint8 texels.
 `decode(name, data, shape)` is the inverse, for readers and tests. r32ui is the exception: its
 texels are uint32 both ways (integer codes, not colours).
 
@@ -91,6 +92,8 @@ def encode(name: str, array: np.ndarray, quality: str = "normal", cube: bool = F
         if array.dtype.kind != "u":
             raise ValueError(f"r32ui takes unsigned integers, not {array.dtype}")
         return _bytes(array.astype("<u4"))
+    if name == "r8" and array.dtype == np.uint8:  # already encoded (a brick atlas's texels)
+        return _bytes(array)
     a = np.asarray(array, dtype=np.float32)
     # A NaN or Inf must never reach a file: NaN -> 0, ±Inf -> ± the format's largest finite value.
     # Two reductions find the common case (all finite, NaN propagates into both) without a pass per rule.

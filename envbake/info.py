@@ -75,7 +75,7 @@ def _mip_values(volume, mip) -> np.ndarray:
     index = np.arange(mip.first, mip.first + mip.count)
     x, y, z = index % wb, index // wb % hb, index // (wb * hb)
     blocks = volume.atlas.reshape(volume.atlas.shape[0] // 8, 8, hb, 8, wb, 8)[z, :, y, :, x, :]
-    return blocks.astype(np.float64) * mip.scale + mip.bias
+    return blocks.astype(np.float64) * volume.unit * mip.scale + mip.bias
 
 
 def _stats(index: int, level: np.ndarray) -> dict:

@@ -427,7 +427,7 @@ def test_r16f_beyond_half_floats_range_stores_a_power_of_two_scale(tmp_path):
         for z, y, x in cells[:20]:
             code = int(mip.codes[z, y, x])
             cx, cy, cz = code & 1023, (code >> 10) & 1023, code >> 20
-            got = volume.atlas[8 * cz:8 * cz + 8, 8 * cy:8 * cy + 8, 8 * cx:8 * cx + 8] * mip.scale
+            got = volume.atlas[8 * cz:8 * cz + 8, 8 * cy:8 * cy + 8, 8 * cx:8 * cx + 8].astype(np.float64) * mip.scale
             want = d[7 * z:7 * z + 8, 7 * y:7 * y + 8, 7 * x:7 * x + 8]
             assert np.all(np.abs(got - want) <= np.abs(want) * 2.0 ** -11 + mip.scale * 2.0 ** -24)
 
