@@ -161,6 +161,9 @@ def _sparse(mesh_path, output, options: SdfOptions, progress: Progress | None) -
 
     half_width = bricks.DEFAULT_BAND if options.band is None else float(options.band)
     options = dataclasses.replace(options, padding=max(options.padding, math.ceil(half_width)))
+    if options.voxel_size is None and options.resolution <= 2 * options.padding:
+        raise OptionError(f"--resolution ({options.resolution}) must exceed twice the padding, which --sparse "
+                          f"raises to the band ({options.padding})")
     if options.format not in bricks.FORMATS:
         raise OptionError(f"--sparse stores --format r8 or r16f, not {options.format}")
     container = container_for(output, options.container, SDF_CONTAINERS)

@@ -222,6 +222,7 @@ def test_cli_sparse_files_and_refusals(tmp_path):
     assert record["band_voxels"] == 4.0 and len(record["mips"]) == 2  # UE5's band by default
     for args, problem in ((("--format", "r32f"), "--sparse stores --format r8 or r16f"),
                           (("--band", "0.5"), "--band must be between"), (("--mips", "0"), "--mips must be"),
+                          (("--band", "12"), "must exceed twice the padding, which --sparse raises to the band (12)"),
                           (("-o", tmp_path / "x.dds"), "--sparse writes KTX2 files")):
         out = tmp_path / "bad"
         out.mkdir(exist_ok=True)

@@ -312,8 +312,7 @@ def tiny_bakes(tmp: Path) -> None:
     (tmp / "tet.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
     envbake.sdf(str(tmp / "tet.obj"), str(tmp / "tet.ktx2"), envbake.SdfOptions(resolution=8, padding=1))
     envbake.sdf(str(tmp / "tet.obj"), str(tmp / "tet.raw"), envbake.SdfOptions(resolution=8, padding=1, container="raw"))
-    envbake.sdf(str(tmp / "tet.obj"), str(tmp / "tetb.ktx2"), envbake.SdfOptions(resolution=8, padding=1, sparse=True,
-                                                                               mips=2))
+    envbake.sdf(str(tmp / "tet.obj"), str(tmp / "tetb.ktx2"), envbake.SdfOptions(resolution=16, sparse=True, mips=2))
 
 
 @pytest.fixture(scope="module")
