@@ -81,3 +81,19 @@ def from_dense(volume: np.ndarray, grid: Grid, half_width: float, stride: int = 
     coords = np.stack([x, y, z], axis=1).astype(np.int32)
     values = np.ascontiguousarray(view[z, y, x], dtype=np.float32)
     return Band(grid, float(half_width), stride, size, coords, values, inside)
+
+
+def grid_for(mesh, options, stride: int = 8, half_width: float | None = None, size: int = 8) -> Grid:
+    """The sparse bake's grid for `mesh` at options' resolution (envbake.sparse.grid_for): padding of
+    at least the band, whole blocks."""
+    from . import sparse
+    return sparse.grid_for(mesh, options, stride, half_width, size)
+
+
+def bake_band(mesh, options, stride: int = 8, half_width: float | None = None, grid: Grid | None = None,
+              progress=None, size: int = 8) -> Band:
+    """The band of `mesh` baked directly (envbake.sparse.bake_band): from_dense(sdf.bake(mesh, options,
+    grid=grid)[0], grid, half_width, stride) bit for bit, at the cost of the band. half_width None:
+    options.band, else 3 (stride 8, OpenVDB's) or 4 (stride 7)."""
+    from . import sparse
+    return sparse.bake_band(mesh, options, stride, half_width, grid, progress, size)

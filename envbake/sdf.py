@@ -222,7 +222,7 @@ class _Scene:
     """One bake's device side: the mesh's BVH in the kernels' frame, and the unsigned distances of
     a tile at a time, into buffers sized once for the largest tile."""
 
-    def __init__(self, mesh: Mesh, grid: Grid, options: SdfOptions, tile_bricks: int | None):
+    def __init__(self, mesh: Mesh, grid: Grid, options: SdfOptions, tile_bricks: int | None, tiles: bool = True):
         nx, ny, nz = grid.dims
         # The kernels work in float32 in a local frame: centred on the bounds, so float32 keeps its
         # precision near a mesh far from the origin, and in units of `unit`, the power of two at or
@@ -246,6 +246,8 @@ class _Scene:
         # on both sides is one tile's buffers.
         self.layer = int(self.bricks[0] * self.bricks[1])  # bricks per layer of bricks
         self.layers = max(1, min(tile_bricks or TILE_VOXELS // BRICK ** 3, self.n_bricks) // self.layer)
+        if not tiles:  # a sparse bake (envbake.sparse) brings buffers of its own
+            return
         cells = self.layers * self.layer
         self.brick_dist, self.brick_leaf = rt.empty(4 * cells), rt.empty(4 * cells)
         self.candidate_count = rt.empty(4 * cells)
@@ -390,7 +392,7 @@ class _WindingSign:
         nx, ny = int(s.dims[0]), int(s.dims[1])
         origin, h = s.origin, s.h
         brick_dist = s.brick_distances(tile)
-        clear = brick_dist > np.float32((BRICK * math.sqrt(3.0) / 2.0 + 1.0) * h)
+        clear = _brick_clear(brick_dist, h)
         coarse = self._corners(clear, origin, BRICK * h, tile.bz)
         state = np.where(clear, _corner_vote(coarse), -1)  # per brick: 1 inside, 0 outside, -1 open
 
@@ -402,7 +404,7 @@ class _WindingSign:
         nearest = np.maximum(nearest[:, 0::2], nearest[:, 1::2])
         nearest = np.maximum(nearest[:, :, 0::2], nearest[:, :, 1::2])
         open_brick = _expand(state, 2, sub) < 0
-        sub_clear = open_brick & (nearest - math.sqrt(3.0) / 2.0 * h > (math.sqrt(3.0) + 1.0) * h)
+        sub_clear = open_brick & _sub_clear(nearest, h)
         fine = self._corners(sub_clear, origin, 2 * h, tile.z0 // 2)
         sub_state = np.where(sub_clear, _corner_vote(fine), -1)
 
@@ -410,8 +412,7 @@ class _WindingSign:
         voxel_state = np.where(voxel_state < 0, _expand(sub_state, 2, (depth, ny, nx)), voxel_state)
         # the voxels neither decides sum their own winding numbers
         rest = voxel_state < 0
-        centre = origin + np.array([0.5, 0.5, 0.5, 0.0], np.float32) * h
-        own = self._sum(centre, h, rest, tile.z0)
+        own = self._sum(_voxel_base(origin, h), h, rest, tile.z0)
         return np.where(rest, np.abs(own) > 0.5, voxel_state == 1)
 
     def _corners(self, cells, base, spacing, z_offset):
@@ -454,13 +455,33 @@ class _WindingSign:
 _SIGNS = {"winding": _WindingSign, "parity": _ParitySign, "none": _Unsigned}
 
 
+def _brick_clear(brick_dist, h):
+    """Bricks (centre distances, kernel units) the surface cannot reach: their corners vote."""
+    return brick_dist > np.float32((BRICK * math.sqrt(3.0) / 2.0 + 1.0) * h)
+
+
+def _sub_clear(nearest, h):
+    """Sub-bricks (their voxels' largest distance) the surface cannot reach: their corners vote."""
+    return nearest - math.sqrt(3.0) / 2.0 * h > (math.sqrt(3.0) + 1.0) * h
+
+
+def _voxel_base(origin, h):
+    """The lattice base of voxel centres (the winding numbers of voxels that sum their own)."""
+    return origin + np.array([0.5, 0.5, 0.5, 0.0], np.float32) * h
+
+
+def _vote_masks(w):
+    """(inside, outside): where |w| clears 0.5 by the margin, up and down."""
+    a = np.abs(w)
+    margin = np.float32(WINDING_MARGIN)
+    return a > np.float32(0.5) + margin, a < np.float32(0.5) - margin
+
+
 def _corner_vote(w):
     """Per cell of a corner lattice w (z, y, x): 1 if all 8 corners have |w| > 0.5 + margin, 0 if
     all have |w| < 0.5 - margin, else -1 (NaN corners never agree)."""
-    a = np.abs(w)
-    margin = np.float32(WINDING_MARGIN)
     votes = []
-    for m in (a > np.float32(0.5) + margin, a < np.float32(0.5) - margin):
+    for m in _vote_masks(w):
         every = np.ones(tuple(n - 1 for n in w.shape), bool)
         for dz, dy, dx in np.ndindex(2, 2, 2):
             every &= m[dz:dz + every.shape[0], dy:dy + every.shape[1], dx:dx + every.shape[2]]
@@ -476,12 +497,7 @@ def _expand(cells, factor, shape):
 
 def grid_for(mesh: Mesh, options: SdfOptions) -> Grid:
     """The grid bake() samples `mesh` on; raises before any work for one too large or beyond float32."""
-    points = mesh.vertices[np.bincount(mesh.faces.reshape(-1), minlength=len(mesh.vertices)) > 0]
-    reach = float(np.abs(points).max())
-    if reach > COORDINATE_LIMIT:  # before make_grid, whose sums could overflow
-        raise InputError(mesh.name, f"coordinates reach {reach:.3g}; beyond {COORDINATE_LIMIT:.3g} the "
-                                    f"grid's float32 distances could overflow: scale the mesh down")
-    grid = make_grid(points, options)
+    grid = make_grid(used_points(mesh), options)
     nx, ny, nz = grid.dims
     voxels = nx * ny * nz
     if voxels > options.max_voxels:
@@ -489,6 +505,16 @@ def grid_for(mesh: Mesh, options: SdfOptions) -> Grid:
                           f"{options.max_voxels:,}; it would need {voxels * BYTES_PER_VOXEL / 2**30:.1f} GiB")
     _check_float32(grid, mesh.name)
     return grid
+
+
+def used_points(mesh: Mesh) -> np.ndarray:
+    """The vertices the faces use (InputError where they reach beyond COORDINATE_LIMIT)."""
+    points = mesh.vertices[np.bincount(mesh.faces.reshape(-1), minlength=len(mesh.vertices)) > 0]
+    reach = float(np.abs(points).max())
+    if reach > COORDINATE_LIMIT:  # before make_grid, whose sums could overflow
+        raise InputError(mesh.name, f"coordinates reach {reach:.3g}; beyond {COORDINATE_LIMIT:.3g} the "
+                                    f"grid's float32 distances could overflow: scale the mesh down")
+    return points
 
 
 def make_grid(points, options: SdfOptions) -> Grid:

@@ -316,35 +316,19 @@ inline float packet_extent(__global const float8 *k)
     return fmax(ex, fmax(ey, ez));
 }
 
-/* Per group of 2^3 bricks of one tile (work-item g; bricks b = brick_offset + t, t counted over the
- * tile's bricks, x fastest): the distance from each brick's centre, the leaf that holds it, and the
- * leaves its voxels' nearest triangles can lie in (nearest_candidates; count -1: too many, each
- * voxel searches the tree). */
-__kernel void sdf_brick_distance(__global const float8 *wide, __global const float8 *packets,
-                                 float4 origin, float h, int4 bricks, int brick_offset, int tile_bricks,
-                                 __global float *brick_dist, __global int *brick_leaf,
-                                 __global int *candidate_count, __global int *candidates)
+/* A group's bricks (bit i of `bricks_in`: centre p[i], results at slot[i]): the distance from each
+ * centre, the leaf that holds it, and the leaves its voxels' nearest triangles can lie in
+ * (nearest_candidates; count -1: too many, each voxel searches the tree). */
+inline void brick_group(const float3 *p, const int *slot, int bricks_in, float h, __global const float8 *wide,
+                        __global const float8 *packets, __global float *brick_dist, __global int *brick_leaf,
+                        __global int *candidate_count, __global int *candidates)
 {
-    int layer = bricks.x * bricks.y, layers = tile_bricks / layer;
-    int gx = (bricks.x + 1) / 2, gy = (bricks.y + 1) / 2, g = get_global_id(0);
-    if (g >= gx * gy * ((layers + 1) / 2)) return;
-    int4 first = (int4)(2 * (g % gx), 2 * ((g / gx) % gy), 2 * (g / (gx * gy)), 0);  /* tile-local */
-    float3 p[GROUP];
     float d[GROUP];
-    int leaf[GROUP], slot[GROUP], n[GROUP], walk = 0, bricks_in = 0;
+    int leaf[GROUP], n[GROUP], walk = 0;
     float e = 0.5f * (BRICK - 1) * h;  /* voxel centres lie within e of p along each axis */
     for (int i = 0; i < GROUP; ++i) {
-        int4 c = first + (int4)(i % 2, (i / 2) % 2, i / 4, 0);
-        slot[i] = -1;
-        d[i] = 0.0f;
+        d[i] = bricks_in >> i & 1 ? INFINITY : 0.0f;
         leaf[i] = 0;
-        p[i] = (float3)(0.0f);
-        if (c.x >= bricks.x || c.y >= bricks.y || c.z >= layers) continue;
-        slot[i] = (c.z * bricks.y + c.y) * bricks.x + c.x;
-        c.z += brick_offset / layer;
-        p[i] = origin.xyz + (convert_float3(c.xyz) + 0.5f) * (BRICK * h);
-        d[i] = INFINITY;
-        bricks_in |= 1 << i;
     }
     nearest_dist2_points(p, bricks_in, d, leaf, true, wide, packets);
     for (int i = 0; i < GROUP; ++i) {
@@ -361,11 +345,104 @@ __kernel void sdf_brick_distance(__global const float8 *wide, __global const flo
         if (slot[i] >= 0) candidate_count[slot[i]] = walk >> i & 1 ? n[i] : -1;
 }
 
+inline float3 brick_centre(int4 c, float4 origin, float h)
+{
+    return origin.xyz + (convert_float3(c.xyz) + 0.5f) * (BRICK * h);
+}
+
+/* Per group of 2^3 bricks of one tile (work-item g; bricks b = brick_offset + t, t counted over the
+ * tile's bricks, x fastest): brick_group's results at slot t. */
+__kernel void sdf_brick_distance(__global const float8 *wide, __global const float8 *packets,
+                                 float4 origin, float h, int4 bricks, int brick_offset, int tile_bricks,
+                                 __global float *brick_dist, __global int *brick_leaf,
+                                 __global int *candidate_count, __global int *candidates)
+{
+    int layer = bricks.x * bricks.y, layers = tile_bricks / layer;
+    int gx = (bricks.x + 1) / 2, gy = (bricks.y + 1) / 2, g = get_global_id(0);
+    if (g >= gx * gy * ((layers + 1) / 2)) return;
+    int4 first = (int4)(2 * (g % gx), 2 * ((g / gx) % gy), 2 * (g / (gx * gy)), 0);  /* tile-local */
+    float3 p[GROUP];
+    int slot[GROUP], bricks_in = 0;
+    for (int i = 0; i < GROUP; ++i) {
+        int4 c = first + (int4)(i % 2, (i / 2) % 2, i / 4, 0);
+        slot[i] = -1;
+        p[i] = (float3)(0.0f);
+        if (c.x >= bricks.x || c.y >= bricks.y || c.z >= layers) continue;
+        slot[i] = (c.z * bricks.y + c.y) * bricks.x + c.x;
+        c.z += brick_offset / layer;
+        p[i] = brick_centre(c, origin, h);
+        bricks_in |= 1 << i;
+    }
+    brick_group(p, slot, bricks_in, h, wide, packets, brick_dist, brick_leaf, candidate_count, candidates);
+}
+
+/* sdf_brick_distance for listed groups (a sparse bake's): group g = groups[g] holds the bricks
+ * (x, y, z) + (i % 2, i / 2 % 2, i / 4) of the grid for i < 4 w (w = its .w, 1 or 2 layers: the
+ * groups the dense bake's tiles make), results at slot 8 g + i. */
+__kernel void sdf_brick_groups(__global const float8 *wide, __global const float8 *packets,
+                               float4 origin, float h, int4 bricks, __global const int4 *groups,
+                               int group_offset, int count, __global float *brick_dist, __global int *brick_leaf,
+                               __global int *candidate_count, __global int *candidates)
+{
+    int g = get_global_id(0) + group_offset;  /* launched in chunks */
+    if (g >= count) return;
+    int4 first = groups[g];
+    float3 p[GROUP];
+    int slot[GROUP], bricks_in = 0;
+    for (int i = 0; i < GROUP; ++i) {
+        int4 c = (int4)(first.x + i % 2, first.y + (i / 2) % 2, first.z + i / 4, 0);
+        slot[i] = -1;
+        p[i] = (float3)(0.0f);
+        if (c.x >= bricks.x || c.y >= bricks.y || i / 4 >= first.w) continue;
+        slot[i] = GROUP * g + i;
+        p[i] = brick_centre(c, origin, h);
+        bricks_in |= 1 << i;
+    }
+    brick_group(p, slot, bricks_in, h, wide, packets, brick_dist, brick_leaf, candidate_count, candidates);
+}
+
+/* The squared distances best[i] of a sub-brick's voxels p[i] to the mesh: where their brick listed its
+ * n >= 0 candidate leaves (list), the nearest of them; else a search of the tree from the exact
+ * distance to `leaf`, the leaf nearest the brick's centre: a true upper bound, and usually within a
+ * hair of the answer. */
+inline void sub_brick_dist2(const float3 *p, int n, __global const int *list, int leaf, float *best,
+                            __global const float8 *wide, __global const float8 *packets)
+{
+    if (n >= 0) {
+        float8 lanes[SUB_VOXELS];  /* per voxel, the nearest so far lane by lane: one min8 at the end */
+        for (int i = 0; i < SUB_VOXELS; ++i) lanes[i] = (float8)(INFINITY);
+        for (int k = 0; k < n; ++k) {
+            __global const float8 *l = packets + PACKET_RECORD * list[k];
+            for (int i = 0; i < SUB_VOXELS; ++i) lanes[i] = min8v(lanes[i], packet_dist2(p[i], l));
+        }
+        for (int i = 0; i < SUB_VOXELS; ++i) best[i] = min8(lanes[i]);
+    } else {
+        __global const float8 *l = packets + PACKET_RECORD * leaf;
+        int nearest[SUB_VOXELS];
+        for (int i = 0; i < SUB_VOXELS; ++i) best[i] = min8(packet_dist2(p[i], l));
+        nearest_dist2_points(p, (1 << SUB_VOXELS) - 1, best, nearest, false, wide, packets);
+    }
+}
+
+/* The centres of sub-brick s (0 .. 7) of brick b (grid coordinates) into p; in_grid[i]: whether
+ * voxel i lies in the grid (voxels past its edge, in partial bricks, repeat the sub-brick's first).
+ * Returns the sub-brick's first voxel. */
+inline int4 sub_brick_points(int4 b, int s, int4 dims, float4 origin, float h, float3 *p, bool *in_grid)
+{
+    int4 corner = (int4)(b.x * BRICK + SUB * (s % 2), b.y * BRICK + SUB * ((s / 2) % 2), b.z * BRICK + SUB * (s / 4), 0);
+    for (int i = 0; i < SUB_VOXELS; ++i) {
+        int4 v = corner + (int4)(i % 2, (i / 2) % 2, i / 4, 0);
+        bool inside = v.x < dims.x && v.y < dims.y && v.z < dims.z;
+        v = inside ? v : corner;
+        p[i] = voxel_centre(v, origin, h);
+        in_grid[i] = inside;
+    }
+    return corner;
+}
+
 /* Unsigned distance of every voxel of a tile, a 2^3 sub-brick per work-item (item 0 = the first
  * sub-brick of brick brick_offset, the tile's first: brick_leaf and the candidate lists are the
- * tile's; dist holds the tile's z layers from z_offset). Where the brick listed its candidate leaves
- * the voxels take the nearest of them; else they search the tree from the exact distance to the
- * leaf nearest the brick's centre: a true upper bound, and usually within a hair of the answer. */
+ * tile's; dist holds the tile's z layers from z_offset), by sub_brick_dist2. */
 __kernel void sdf_voxel_distance(__global const float8 *wide, __global const float8 *packets,
                                  float4 origin, float h, int4 dims, int4 bricks, int brick_offset,
                                  int item_offset, int tile_items, int z_offset, __global const int *brick_leaf,
@@ -376,38 +453,45 @@ __kernel void sdf_voxel_distance(__global const float8 *wide, __global const flo
     if (item >= tile_items) return;
     int t = item / SUBS_PER_BRICK, s = item % SUBS_PER_BRICK;
     int b = t + brick_offset;
-    int4 corner = (int4)((b % bricks.x) * BRICK + SUB * (s % 2), ((b / bricks.x) % bricks.y) * BRICK + SUB * ((s / 2) % 2),
-                         (b / (bricks.x * bricks.y)) * BRICK + SUB * (s / 4), 0);
-    if (corner.x >= dims.x || corner.y >= dims.y || corner.z >= dims.z) return;
+    int4 brick = (int4)(b % bricks.x, (b / bricks.x) % bricks.y, b / (bricks.x * bricks.y), 0);
     float3 p[SUB_VOXELS];
-    int out[SUB_VOXELS];
-    for (int i = 0; i < SUB_VOXELS; ++i) {
-        /* voxels past the grid's edge (partial bricks) repeat the sub-brick's first */
-        int4 v = corner + (int4)(i % 2, (i / 2) % 2, i / 4, 0);
-        bool inside = v.x < dims.x && v.y < dims.y && v.z < dims.z;
-        v = inside ? v : corner;
-        p[i] = voxel_centre(v, origin, h);
-        out[i] = inside ? ((v.z - z_offset) * dims.y + v.y) * dims.x + v.x : -1;
-    }
+    bool in_grid[SUB_VOXELS];
+    int4 corner = sub_brick_points(brick, s, dims, origin, h, p, in_grid);
+    if (corner.x >= dims.x || corner.y >= dims.y || corner.z >= dims.z) return;
     float best[SUB_VOXELS];
-    int n = candidate_count[t];
-    if (n >= 0) {
-        __global const int *list = candidates + CANDIDATES * t;
-        float8 lanes[SUB_VOXELS];  /* per voxel, the nearest so far lane by lane: one min8 at the end */
-        for (int i = 0; i < SUB_VOXELS; ++i) lanes[i] = (float8)(INFINITY);
-        for (int k = 0; k < n; ++k) {
-            __global const float8 *leaf = packets + PACKET_RECORD * list[k];
-            for (int i = 0; i < SUB_VOXELS; ++i) lanes[i] = min8v(lanes[i], packet_dist2(p[i], leaf));
-        }
-        for (int i = 0; i < SUB_VOXELS; ++i) best[i] = min8(lanes[i]);
-    } else {
-        __global const float8 *leaf = packets + PACKET_RECORD * brick_leaf[t];
-        int nearest[SUB_VOXELS];
-        for (int i = 0; i < SUB_VOXELS; ++i) best[i] = min8(packet_dist2(p[i], leaf));
-        nearest_dist2_points(p, (1 << SUB_VOXELS) - 1, best, nearest, false, wide, packets);
+    sub_brick_dist2(p, candidate_count[t], candidates + CANDIDATES * t, brick_leaf[t], best, wide, packets);
+    for (int i = 0; i < SUB_VOXELS; ++i) {
+        int4 v = corner + (int4)(i % 2, (i / 2) % 2, i / 4, 0);
+        if (in_grid[i]) dist[((v.z - z_offset) * dims.y + v.y) * dims.x + v.x] = sqrt(best[i]);
     }
-    for (int i = 0; i < SUB_VOXELS; ++i)
-        if (out[i] >= 0) dist[out[i]] = sqrt(best[i]);
+}
+
+/* sdf_voxel_distance for listed bricks (a sparse bake's): brick k = bricks[k] (grid coordinates x, y,
+ * z; .w its slot in sdf_brick_groups' results), its 4^3 voxels at dist[64 k ..] (x fastest);
+ * voxels past the grid's edge get -INFINITY. Work-item: sub-brick item % 8 of brick item / 8. */
+__kernel void sdf_voxel_distance_list(__global const float8 *wide, __global const float8 *packets,
+                                      float4 origin, float h, int4 dims, __global const int4 *bricks,
+                                      int item_offset, int items, __global const int *brick_leaf,
+                                      __global const int *candidate_count, __global const int *candidates,
+                                      __global float *dist)
+{
+    int item = get_global_id(0) + item_offset;  /* launched in chunks */
+    if (item >= items) return;
+    int k = item / SUBS_PER_BRICK, s = item % SUBS_PER_BRICK;
+    int4 b = bricks[k];
+    int slot = b.w;
+    float3 p[SUB_VOXELS];
+    bool in_grid[SUB_VOXELS];
+    int4 corner = sub_brick_points(b, s, dims, origin, h, p, in_grid);
+    float best[SUB_VOXELS];
+    for (int i = 0; i < SUB_VOXELS; ++i) best[i] = 0.0f;
+    if (corner.x < dims.x && corner.y < dims.y && corner.z < dims.z)
+        sub_brick_dist2(p, candidate_count[slot], candidates + CANDIDATES * slot, brick_leaf[slot], best, wide,
+                        packets);
+    for (int i = 0; i < SUB_VOXELS; ++i) {
+        int4 v = corner - b * BRICK + (int4)(i % 2, (i / 2) % 2, i / 4, 0);
+        dist[BRICK_VOXELS * k + (v.z * BRICK + v.y) * BRICK + v.x] = in_grid[i] ? sqrt(best[i]) : -INFINITY;
+    }
 }
 
 /* Sum of the solid angles of a leaf packet's triangles seen from p (Van Oosterom & Strackee 1983);
@@ -629,5 +713,57 @@ __kernel void sdf_winding_blocks(__global const float8 *wide, __global const flo
         int k = lowest_bit(points);
         int4 v = first + (int4)(k % 2, (k / 2) % 2, k / 4, 0);
         winding[(v.z * lattice.y + v.y) * lattice.x + v.x] = omega[k];
+    }
+}
+
+/* Lattice points of a sparse bake, 8 a work-item (points 8 g .. 8 g + 7 walk the tree together):
+ * point i at base + points[i].xyz * spacing, as sdf_winding_blocks places them, so a point's value
+ * is the dense bake's at the same lattice point. */
+inline int lattice_points(__global const int4 *points, int count, float4 base, float spacing, float3 *p)
+{
+    int first = SUB_VOXELS * get_global_id(0), mask = 0;
+    for (int k = 0; k < SUB_VOXELS; ++k) {
+        p[k] = (float3)(0.0f);
+        if (first + k >= count) continue;
+        int4 v = points[first + k];
+        p[k] = base.xyz + (float3)((float)v.x, (float)v.y, (float)v.z) * spacing;
+        mask |= 1 << k;
+    }
+    return mask;
+}
+
+/* Winding numbers at listed lattice points (lattice_points; winding_numbers_points). */
+__kernel void sdf_winding_points(__global const float8 *wide, __global const float8 *expand,
+                                 __global const float8 *packets, float beta, float4 base, float spacing,
+                                 __global const int4 *points, int count, __global float *winding)
+{
+    float3 p[SUB_VOXELS];
+    int mask = lattice_points(points, count, base, spacing, p);
+    if (!mask) return;
+    float omega[SUB_VOXELS];
+    winding_numbers_points(p, mask, omega, beta * beta, wide, expand, packets);
+    for (int first = SUB_VOXELS * get_global_id(0); mask; mask &= mask - 1) {
+        int k = lowest_bit(mask);
+        winding[first + k] = omega[k];
+    }
+}
+
+/* Unsigned distances from listed lattice points (lattice_points) to the mesh, an ordered search each. */
+__kernel void sdf_point_distance(__global const float8 *wide, __global const float8 *packets, float4 base,
+                                 float spacing, __global const int4 *points, int count, __global float *dist)
+{
+    float3 p[SUB_VOXELS];
+    int mask = lattice_points(points, count, base, spacing, p);
+    if (!mask) return;
+    float best[SUB_VOXELS];
+    int nearest[SUB_VOXELS];
+    for (int k = 0; k < SUB_VOXELS; ++k) {
+        best[k] = mask >> k & 1 ? INFINITY : 0.0f;
+        nearest[k] = 0;
+    }
+    nearest_dist2_points(p, mask, best, nearest, true, wide, packets);
+    for (int first = SUB_VOXELS * get_global_id(0); mask; mask &= mask - 1) {
+        int k = lowest_bit(mask);
+        dist[first + k] = sqrt(best[k]);
     }
 }

@@ -106,6 +106,18 @@ values = np.random.default_rng(5).standard_normal(formats.HALF_KERNEL_MIN, np.fl
 values[:6] = [np.nan, np.inf, -np.inf, 65520.0, 1e-7, -0.0]  # NaN, +-Inf, beyond HALF_MAX, subnormal
 open(sys.argv[3], "wb").write(formats.to_half(values).tobytes())
 """
+# The sparse bake's kernels (envbake.sparse) through its API: the ball's bricks search the tree, the
+# box's list candidate leaves; far blocks vote by their corners' winding numbers.
+SPARSE_SCRIPT = """
+import sys, numpy as np
+from envbake import band, mesh, options
+o = options.SdfOptions(resolution=24, device=sys.argv[1] or None)
+parts = []
+for name, stride, width in (("ball", 8, 1.5), ("box", 7, 2.0)):
+    b = band.bake_band(mesh.load_mesh(sys.argv[2] + "/" + name + ".obj"), o, stride, width)
+    parts += [b.values.ravel(), b.coords.ravel(), b.inside.ravel()]
+np.save(sys.argv[3], np.concatenate(parts).astype(np.float64))
+"""
 CASES = [
     case("cubemap-scalar", "cubemap {in}/sky.exr --size 16 --format rgba32f -o {out}", CUBE),
     # rgba16f: the kernel writes level 0 in half and level 1 in float and half
@@ -131,6 +143,8 @@ CASES = [
     # large, and its bricks list candidate leaves: each path of sdf_voxel_distance runs
     case("sdf-parity", "sdf {in}/box.obj --resolution 10 --format r32f --sign parity -o {out}",
          "bvh_morton bvh_radix_tree bvh_lanes sdf_brick_distance sdf_voxel_distance sdf_parity"),
+    case("sdf-sparse", "-", "bvh_morton bvh_radix_tree bvh_lanes sdf_point_distance sdf_winding_points "
+         "sdf_brick_groups sdf_voxel_distance_list", output="out.npy", script=SPARSE_SCRIPT),
     # Optimised, Oclgrind 21.10's LLVM turns radical_inverse's bit swaps into llvm.bitreverse.i32,
     # which its interpreter does not implement ("Undefined external function"); GPU compilers do.
     case("preview-ibl", "preview {in}/ibl --lut {in}/lut.ktx2 --size 48x36 --columns 6 --samples 4 -o {out}",

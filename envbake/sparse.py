@@ -1,0 +1,335 @@
+"""sparse: a mesh's narrow band baked directly, exact where it is stored and a sign elsewhere.
+
+    grid = envbake.sparse.grid_for(mesh, options, stride=8, half_width=3.0)
+    band = envbake.sparse.bake_band(mesh, options, stride=8, half_width=3.0, grid=grid)
+
+The result equals envbake.band.from_dense(envbake.sdf.bake(mesh, options, grid=grid)[0], grid, ...)
+bit for bit (values and every block's sign), at the cost of the band, not of the grid:
+
+1. Blocks are classified on an octree of cells (whole blocks at level 0, 2^k blocks a side at level
+   k): a cell whose centre lies farther from the mesh than its samples' half diagonal plus the band
+   holds no band sample. Such a cell takes the sign its corners' winding numbers agree on (w is
+   harmonic away from the surface; a wider margin than the dense bake's, so where the two could
+   differ the cell goes down a level); cells that may hold the band, or whose corners disagree,
+   are split. What is left at level 0 are the candidate blocks and a few far blocks near a turn
+   of the sign (across a hole), whose first sample is baked as below.
+2. The candidate blocks' bricks (4^3 voxels, envbake.sdf's) are baked as the dense bake bakes
+   them, in the groups of 2^3 bricks its tiles make: the bricks' centre distances and candidate
+   leaves (sdf_brick_groups), their voxels' exact distances (sdf_voxel_distance_list), and the
+   dense bake's sign chain (_WindingSign) on them: a brick's corner vote, its sub-bricks', the
+   winding number of each voxel neither decides (sdf_winding_points at the same lattice points).
+3. The blocks with a sample within the band keep all their samples; every block keeps its sign.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from . import sdf
+from .band import Band, blocks_for, padded_dims
+from .errors import OptionError
+from .mesh import Mesh
+from .options import SdfOptions, check_sdf
+
+MAX_AXIS = 2048          # voxels along the longest axis of a sparse grid, before whole blocks
+SLACK = 0.05             # voxels: the cell tests' allowance for float32 rounding in a distance
+CELL_MARGIN = 0.2        # a cell's corners must clear 0.5 by this much (the dense bake's: 0.1)
+CELL_CLEARANCE = 1.0 + math.sqrt(3.0) / 2.0  # voxels from the samples' box to the surface, at least
+TOP_CELLS = 16           # cells along each axis, at most, at the octree's top
+CHUNK_BRICKS = 1 << 15   # bricks baked together (their buffers: about 20 MiB)
+LAUNCH_POINTS = sdf.CHUNK_ITEMS  # points a launch of the point kernels, at most (GPU watchdogs)
+LAUNCH_GROUPS = 1 << 13  # brick groups a launch of sdf_brick_groups, at most
+DEFAULT_BAND = {8: 3.0, 7: 4.0}  # OpenVDB's half-width; UE5-like bricks'
+GROUP = 8                # bricks a group of sdf_brick_groups (2^3): must match kernels/sdf.cl
+CORNERS = np.array([(x, y, z) for z in (0, 1) for y in (0, 1) for x in (0, 1)], np.int64)  # (8, 3): x, y, z
+
+
+def default_band(options: SdfOptions, stride: int) -> float:
+    """The band's half-width in voxels: options.band, else OpenVDB's 3 (stride 8) or 4 (bricks)."""
+    return float(options.band) if options.band is not None else DEFAULT_BAND.get(stride, 4.0)
+
+
+def grid_for(mesh: Mesh, options: SdfOptions, stride: int = 8, half_width: float | None = None,
+             size: int = 8) -> sdf.Grid:
+    """The sparse bake's grid: as envbake.sdf's (--resolution N along the longest axis, or the voxel
+    size) with padding of at least the band, so that every band voxel lies inside, then grown to
+    whole blocks around the same centre. Refuses (OptionError) more than MAX_AXIS voxels along an
+    axis; --max-voxels, the dense bake's limit, does not apply."""
+    half_width = default_band(options, stride) if half_width is None else float(half_width)
+    points = sdf.used_points(mesh)
+    padding = max(options.padding, math.ceil(half_width))
+    if options.voxel_size is None and options.resolution <= 2 * padding:
+        raise OptionError(f"--resolution ({options.resolution}) must exceed twice the padding ({padding}: "
+                          f"at least the band)")
+    base = sdf.make_grid(points, replace(options, padding=padding))
+    if max(base.dims) > MAX_AXIS:
+        raise OptionError(f"the grid {' x '.join(map(str, base.dims))} exceeds {MAX_AXIS} voxels along an axis, "
+                          f"the most a sparse bake takes")
+    dims = padded_dims(base.dims, stride, size)
+    lo, hi = np.asarray(base.bounds_min), np.asarray(base.bounds_max)
+    origin = 0.5 * (lo + hi) - 0.5 * np.asarray(dims) * base.voxel_size
+    grid = sdf.Grid(tuple(int(d) for d in dims), tuple(float(o) for o in origin), base.voxel_size,
+                    base.bounds_min, base.bounds_max)
+    sdf._check_float32(grid, mesh.name)
+    return grid
+
+
+def bake_band(mesh, options: SdfOptions, stride: int = 8, half_width: float | None = None,
+              grid: sdf.Grid | None = None, progress=None, size: int = 8) -> Band:
+    """The narrow band of `mesh` (a Mesh, or (vertices, faces)) on `grid` (grid_for's by default):
+    from_dense's Band of the dense bake on the same grid, computed for the band only. `progress(done,
+    total)` counts blocks baked. --sign parity is refused (its rays cross the whole grid)."""
+    check_sdf(options)
+    if options.sign == "parity":
+        raise OptionError("a sparse bake takes --sign winding or none, not parity")
+    if size != 8 or stride not in (7, 8):
+        raise ValueError(f"blocks of 8 samples at stride 7 or 8, not {size} at {stride}")
+    if not isinstance(mesh, Mesh):
+        from .mesh import from_arrays
+        mesh = from_arrays(*mesh)
+    half_width = default_band(options, stride) if half_width is None else float(half_width)
+    grid = grid or grid_for(mesh, options, stride, half_width, size)
+    blocks = blocks_for(grid.dims, stride, size)
+    scene = sdf._Scene(mesh, grid, options, None, tiles=False)
+    baker = _Baker(scene, options, stride, half_width)
+    candidates, chain, inside = baker.classify(blocks)
+    coords, values = [], []
+    total, done = len(candidates) + len(chain), 0
+    for part, keep in ((candidates, True), (chain, False)):
+        for chunk in _chunks(part, stride, CHUNK_BRICKS):
+            samples = baker.blocks(chunk, whole=keep)  # float32 (M, 8, 8, 8), or (M,) first samples
+            first = samples[:, 0, 0, 0] if keep else samples
+            inside[chunk[:, 2], chunk[:, 1], chunk[:, 0]] = first < 0
+            if keep:
+                near = (np.abs(samples) < np.float32(half_width * grid.voxel_size)).any(axis=(1, 2, 3))
+                coords.append(chunk[near].astype(np.int32))
+                values.append(samples[near])
+            done += len(chunk)
+            if progress:
+                progress(done, total)
+    coords = np.concatenate(coords) if coords else np.zeros((0, 3), np.int32)
+    values = np.concatenate(values) if values else np.zeros((0, size, size, size), np.float32)
+    return Band(grid, half_width, stride, size, coords, values, inside)
+
+
+def _chunks(blocks: np.ndarray, stride: int, bricks: int):
+    """Consecutive runs of `blocks` of about `bricks` bricks each."""
+    per_block = 8 if stride == 8 else 6  # stride 7: 27 at most, about (7 / 4)^3 apiece once shared
+    step = max(1, bricks // per_block)
+    for start in range(0, len(blocks), step):
+        yield blocks[start:start + step]
+
+
+class _Baker:
+    """One sparse bake's work on the device, in the dense bake's frame (envbake.sdf._Scene)."""
+
+    def __init__(self, scene, options: SdfOptions, stride: int, half_width: float):
+        self.scene, self.rt, self.stride = scene, scene.rt, stride
+        self.winding = options.sign == "winding"
+        self.beta = np.float32(options.beta)
+        self.expand = scene.rt.to_device(scene.bvh.expansion) if self.winding else None
+        self.h = scene.h  # the voxel size in kernel units
+        self.limit = half_width * float(self.h)  # the band's edge in kernel units
+
+    # -- device calls ------------------------------------------------------------------------
+    def _points(self, name, coords, base, spacing, *head):
+        """float32 (n,): kernel `name` (sdf_point_distance, sdf_winding_points) at the lattice points
+        base + coords * spacing (coords int (n, 3): x, y, z)."""
+        rt, n = self.rt, len(coords)
+        out = np.empty(n, np.float32)
+        for start in range(0, n, LAUNCH_POINTS):
+            part = np.zeros((min(LAUNCH_POINTS, n - start), 4), np.int32)
+            part[:, :3] = coords[start:start + len(part)]
+            result = rt.empty(4 * len(part))
+            rt.run_items(name, -(-len(part) // sdf.SUB_VOXELS), *head, base, np.float32(spacing),
+                         rt.to_device(part), np.int32(len(part)), result)
+            rt.to_host(result, out=out[start:start + len(part)])
+        return out
+
+    def distances_at(self, coords, base, spacing):
+        s = self.scene
+        return self._points("sdf_point_distance", coords, base, spacing, s.wide, s.packets)
+
+    def winding_at(self, coords, base, spacing):
+        """Winding numbers at lattice points, each computed once (corners shared by cells)."""
+        s = self.scene
+        keys, inverse = np.unique(coords, axis=0, return_inverse=True)
+        w = self._points("sdf_winding_points", keys, base, spacing, s.wide, self.expand, s.packets, self.beta)
+        return w[inverse.reshape(-1)]
+
+    # -- step 1: the octree of cells -----------------------------------------------------------
+    def classify(self, blocks):
+        """(candidate blocks int64 (K, 3), far blocks whose first sample is to be baked (J, 3), inside
+        bool (Bz, By, Bx) with every other block's sign set), the blocks in C order (z, y, x)."""
+        bx, by, bz = blocks
+        top = 0
+        while max(blocks) > TOP_CELLS << top:
+            top += 1
+        n = [-(-b // (1 << top)) for b in blocks]
+        z, y, x = np.meshgrid(np.arange(n[2]), np.arange(n[1]), np.arange(n[0]), indexing="ij")
+        live = np.stack([x.ravel(), y.ravel(), z.ravel()], 1).astype(np.int64)
+        states = []  # per level, from the top: (cells' shape, decided cells, their inside)
+        candidates = chain = np.zeros((0, 3), np.int64)
+        for level in range(top, -1, -1):
+            far, decided, vote = self._cells(live, level, np.asarray(blocks))
+            states.append((level, live[decided], vote))
+            rest = live[~decided]
+            if level == 0:
+                candidates, chain = rest[~far[~decided]], rest[far[~decided]]
+                break
+            live = (2 * rest[:, None, :] + CORNERS[None]).reshape(-1, 3)
+            live = live[(live < -(-np.asarray(blocks) // (1 << (level - 1)))).all(axis=1)]
+        inside = np.zeros((bz, by, bx), bool)
+        for level, cells, vote in states:
+            for c, v in zip(_boxes(cells, level, blocks), vote):
+                if v:
+                    inside[c] = True
+        return _c_order(candidates, blocks), _c_order(chain, blocks), inside
+
+    def _cells(self, cells, level, blocks):
+        """Per cell of `level`: far (no sample within the band), decided (far, clear of the surface,
+        and its corners agree), and the decided cells' inside flags."""
+        s, k = self.stride, 1 << level
+        b0, b1 = cells * k, np.minimum((cells + 1) * k, blocks)
+        lo, hi = s * b0, s * (b1 - 1) + 7  # the samples' voxel indices
+        h = float(self.h)
+        # centres at base + (lo + hi + 1) * h / 2: on a lattice of half voxels
+        d = self.distances_at(lo + hi + 1, self.scene.origin, self.h / np.float32(2))
+        reach = d.astype(np.float64) - 0.5 * np.linalg.norm(hi - lo, axis=1) * h
+        far = reach >= self.limit + SLACK * h
+        clear = far & (reach >= CELL_CLEARANCE * h + SLACK * h)
+        if not self.winding:
+            return far, far, np.zeros(int(far.sum()), bool)
+        decided = clear.copy()
+        vote = np.zeros(0, bool)
+        if clear.any():
+            # corners: the block lattice (voxel corners s * b) around the cells' first samples
+            box0, box1 = b0[clear], b1[clear]
+            corners = np.where(CORNERS[None].astype(bool), box1[:, None, :], box0[:, None, :]).reshape(-1, 3)
+            w = self.winding_at(corners, self.scene.origin, s * self.h).reshape(-1, 8)
+            a = np.abs(w)
+            yes, no = (a > 0.5 + CELL_MARGIN).all(axis=1), (a < 0.5 - CELL_MARGIN).all(axis=1)
+            decided[clear] = yes | no
+            vote = yes[yes | no]
+        return far, decided, vote
+
+    # -- step 2: bricks as the dense bake bakes them -----------------------------------------------
+    def blocks(self, chunk, whole: bool):
+        """The blocks' samples (float32 (M, 8, 8, 8), mesh units, signed) or, with whole=False, their
+        first samples only (M,)."""
+        s = self.stride
+        r = np.arange(8) if whole else np.zeros(1, np.int64)
+        vx, vy, vz = (s * chunk[:, a, None] + r[None] for a in range(3))  # (M, 8) voxels per axis
+        bricks = self.scene.bricks
+        nbx, nby = int(bricks[0]), int(bricks[1])
+        key = ((vz[:, :, None, None] // 4) * nby + vy[:, None, :, None] // 4) * nbx + vx[:, None, None, :] // 4
+        keys = np.unique(key)
+        coords = np.stack([keys % nbx, keys // nbx % nby, keys // (nbx * nby)], 1)
+        values = self._bricks(coords)  # (K, 64)
+        local = ((vz[:, :, None, None] % 4) * 4 + vy[:, None, :, None] % 4) * 4 + vx[:, None, None, :] % 4
+        samples = values[np.searchsorted(keys, key), local]
+        return samples if whole else samples.reshape(-1)
+
+    def _bricks(self, coords):
+        """float32 (K, 64): the signed voxels (mesh units, x fastest) of bricks `coords` (K, 3)."""
+        sc, rt = self.scene, self.rt
+        groups, slots = self._groups(coords)
+        cells = GROUP * len(groups)
+        brick_dist, brick_leaf, count = rt.empty(4 * cells), rt.empty(4 * cells), rt.empty(4 * cells)
+        candidates = rt.empty(4 * sdf.CANDIDATES * cells)
+        device_groups = rt.to_device(groups)
+        for start in range(0, len(groups), LAUNCH_GROUPS):
+            rt.run_items("sdf_brick_groups", min(LAUNCH_GROUPS, len(groups) - start), sc.wide, sc.packets, sc.origin,
+                         sc.h, sc.bricks, device_groups, np.int32(start), np.int32(len(groups)), brick_dist,
+                         brick_leaf, count, candidates)
+        listed = np.zeros((len(coords), 4), np.int32)
+        listed[:, :3], listed[:, 3] = coords, slots
+        device_list = rt.to_device(listed)
+        dist = rt.empty(4 * 64 * len(coords))
+        items = len(coords) * sdf.SUBS_PER_BRICK
+        chunk = sdf.CHUNK_ITEMS // sdf.SUB_VOXELS
+        for offset in range(0, items, chunk):
+            rt.run_items("sdf_voxel_distance_list", min(chunk, items - offset), sc.wide, sc.packets, sc.origin,
+                         sc.h, sc.dims, device_list, np.int32(offset), np.int32(items), brick_leaf, count,
+                         candidates, dist)
+        d = rt.to_host(dist, (len(coords), 64), np.float32)
+        if self.winding:
+            centre_dist = rt.to_host(brick_dist, (cells,), np.float32)[slots]
+            inside = self._sign(coords, centre_dist, d)
+            np.negative(d, out=d, where=inside)
+        d *= np.float32(sc.unit)  # mesh units (exact: a power of two)
+        return d
+
+    def _groups(self, coords):
+        """The dense bake's groups of 2^3 bricks that hold `coords`: int32 (G, 4) (first brick x, y, z;
+        layers 1 or 2), and each brick's slot 8 g + i in sdf_brick_groups' results."""
+        x, y, z = coords[:, 0], coords[:, 1], coords[:, 2]
+        layers, nbz = self.scene.layers, int(self.scene.bricks[2])
+        tile = z // layers
+        z0 = tile * layers + (z - tile * layers) // 2 * 2  # groups start at even layers of a tile
+        depth = np.minimum(2, np.minimum((tile + 1) * layers, nbz) - z0)
+        gx, gy = x // 2, y // 2
+        ngx, ngy = -(-int(self.scene.bricks[0]) // 2), -(-int(self.scene.bricks[1]) // 2)
+        key = (z0 * ngy + gy) * ngx + gx
+        keys, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+        groups = np.stack([2 * gx[first], 2 * gy[first], z0[first], depth[first]], 1).astype(np.int32)
+        slots = GROUP * inverse.reshape(-1) + (x - 2 * gx) + 2 * (y - 2 * gy) + 4 * (z - z0)
+        return groups, slots
+
+    # -- the dense bake's sign chain, on listed bricks -------------------------------------------
+    def _sign(self, coords, centre_dist, d):
+        """bool (K, 64): the dense bake's inside flags for the voxels of bricks `coords`, from their
+        centre distances and voxel distances d (kernel units; -inf past the grid)."""
+        sc, h = self.scene, self.h
+        state = np.full(len(coords), -1, np.int8)
+        clear = sdf._brick_clear(centre_dist, h)
+        if clear.any():
+            corners = (coords[clear][:, None, :] + CORNERS[None]).reshape(-1, 3)
+            w = self.winding_at(corners, sc.origin, np.float32(sdf.BRICK * h)).reshape(-1, 8)
+            state[clear] = _vote(w)
+        voxel_state = np.repeat(state[:, None], 64, axis=1)
+        open_bricks = np.flatnonzero(state < 0)
+        if len(open_bricks):
+            sub = d[open_bricks].reshape(-1, 2, 2, 2, 2, 2, 2)  # brick, (sz, z, sy, y, sx, x)
+            nearest = sub.max(axis=(2, 4, 6))  # (K, sz, sy, sx)
+            sub_clear = sdf._sub_clear(nearest, h)
+            sub_state = np.full(nearest.shape, -1, np.int8)
+            if sub_clear.any():
+                k, sz, sy, sx = np.nonzero(sub_clear)
+                first = 2 * coords[open_bricks[k]] + np.stack([sx, sy, sz], 1)
+                w = self.winding_at((first[:, None, :] + CORNERS[None]).reshape(-1, 3), sc.origin,
+                                    np.float32(2 * h)).reshape(-1, 8)
+                sub_state[k, sz, sy, sx] = _vote(w)
+            voxels = np.broadcast_to(sub_state[:, :, None, :, None, :, None], sub.shape)
+            voxel_state[open_bricks] = voxels.reshape(-1, 64)
+        rest = (voxel_state < 0) & (d != -np.inf)
+        inside = voxel_state == 1
+        k, v = np.nonzero(rest)
+        if len(k):
+            local = np.stack([v % 4, v // 4 % 4, v // 16], 1)
+            own = self.winding_at(4 * coords[k] + local, sdf._voxel_base(sc.origin, h), h)
+            inside[k, v] = np.abs(own) > 0.5
+        return inside
+
+
+def _vote(w):
+    """int8 per row of 8 corner winding numbers: the dense bake's vote (1 inside, 0 outside, -1 none)."""
+    yes, no = sdf._vote_masks(w)
+    return np.where(yes.all(axis=1), 1, np.where(no.all(axis=1), 0, -1)).astype(np.int8)
+
+
+def _boxes(cells, level, blocks):
+    """Each cell's blocks as a (z, y, x) slice of the blocks' array."""
+    k = 1 << level
+    for x, y, z in cells:
+        yield (slice(z * k, min((z + 1) * k, blocks[2])), slice(y * k, min((y + 1) * k, blocks[1])),
+               slice(x * k, min((x + 1) * k, blocks[0])))
+
+
+def _c_order(cells, blocks):
+    """Blocks (x, y, z) sorted by z, then y, then x."""
+    key = (cells[:, 2] * blocks[1] + cells[:, 1]) * blocks[0] + cells[:, 0]
+    return cells[np.argsort(key, kind="stable")]
