@@ -70,6 +70,13 @@ LUT_TEXEL = 16
 # SDF, per voxel (the volume is baked in tiles of brick layers: the device holds one tile).
 SDF_VOXEL = 10               # the float32 volume, one tile on the device, the encoded copy and the file
 SDF_TRIANGLE = 450          # per triangle: the mesh arrays, welding, the BVH and its expansions (1.1M-triangle bunny)
+# Sparse SDF (envbake.sparse), sized by its band, not its grid: per block of the grid (its sign, the
+# octree's marks), per band block (its 8^3 float32 samples, room for the candidates), and the
+# working set of a chunk of bricks (constant), per stride.
+SPARSE_BLOCK = 2
+SPARSE_BAND_BLOCK = {8: 3000, 7: 2400}   # bunny, N = 256 / 512 / 1024 (docs/sparse.md)
+SPARSE_CHUNK = {8: 35 * MiB, 7: 55 * MiB}
+SPARSE_BAND_DEPTH = 5.25    # voxels a block reaches beyond the band on average (0.75 x its 7-voxel span)
 
 
 class MemoryLimitError(EnvbakeError):
@@ -190,6 +197,29 @@ def sdf_estimate(dims, triangles: int, resolution: int) -> Estimate:
     return Estimate("sdf", "--resolution", resolution,
                     {"baseline": BASELINE + MESH_LIBRARIES, "mesh and BVH": triangles * SDF_TRIANGLE,
                      "volume": voxels * SDF_VOXEL})
+
+
+def sparse_band_blocks(dims, half_width: float, stride: int, area_voxels: float | None = None) -> float:
+    """The blocks a sparse bake's band is expected to hold: a shell of 2 (band + SPARSE_BAND_DEPTH)
+    voxels around a surface of `area_voxels` (the mesh's area over the voxel size squared; None:
+    the grid box's surface, an upper guess for a mesh not read), at most every block."""
+    nx, ny, nz = dims
+    blocks = math.prod(-(-int(n) // stride) for n in dims)
+    if area_voxels is None:
+        area_voxels = 2.0 * (nx * ny + ny * nz + nx * nz)
+    return min(blocks, area_voxels * 2.0 * (half_width + SPARSE_BAND_DEPTH) / stride ** 3)
+
+
+def sparse_estimate(dims, triangles: int, resolution: int, half_width: float, stride: int,
+                    area_voxels: float | None = None) -> Estimate:
+    """A sparse SDF bake (envbake.sparse.bake_band) on a grid of `dims`: memory for the band, not the
+    grid. Writers add their own parts."""
+    blocks = math.prod(-(-int(n) // stride) for n in dims)
+    band = sparse_band_blocks(dims, half_width, stride, area_voxels)
+    return Estimate("sdf", "--resolution", resolution,
+                    {"baseline": BASELINE + MESH_LIBRARIES, "mesh and BVH": triangles * SDF_TRIANGLE,
+                     "block signs": blocks * SPARSE_BLOCK, "band blocks": band * SPARSE_BAND_BLOCK[stride],
+                     "bricks in flight": SPARSE_CHUNK[stride]})
 
 
 def mesh_triangles(path) -> int:

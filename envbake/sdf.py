@@ -318,12 +318,27 @@ class _ParitySign:
 
 @dataclass(frozen=True)
 class MeshExtent:
-    """What the memory model reads of a mesh read: its bounds and triangle count (stages.check_memory)."""
+    """What the memory model reads of a mesh read: its bounds and triangle count (stages.check_memory),
+    and for a sparse bake its surface area (mesh_area)."""
     bounds: np.ndarray   # (2, 3): the bounds' min and max corners
     triangles: int
+    area: float | None = None
 
     def dims(self, options: SdfOptions) -> tuple[int, int, int]:
         return make_grid(self.bounds, options).dims
+
+    def area_voxels(self, options: SdfOptions) -> float | None:
+        """The surface area in voxels (squared voxel sizes) at `options`' grid, if known."""
+        return None if self.area is None else self.area / make_grid(self.bounds, options).voxel_size ** 2
+
+
+def mesh_area(mesh: Mesh, chunk: int = 1 << 18) -> float:
+    """The mesh's surface area (mesh units squared), a slab of triangles at a time."""
+    total = 0.0
+    for start in range(0, len(mesh.faces), chunk):
+        t = mesh.vertices[mesh.faces[start:start + chunk]]
+        total += 0.5 * float(np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1).sum())
+    return total
 
 
 @dataclass(frozen=True)

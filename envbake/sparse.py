@@ -41,6 +41,8 @@ CELL_CLEARANCE = 1.0 + math.sqrt(3.0) / 2.0  # voxels from the samples' box to t
 TOP_CELLS = 16           # cells along each axis, at most, at the octree's top
 CHUNK_BRICKS = 1 << 15   # bricks baked together (their buffers: about 20 MiB)
 LAUNCH_POINTS = sdf.CHUNK_ITEMS  # points a launch of the point kernels, at most (GPU watchdogs)
+CLASSIFY_CELLS = 1 << 16  # cells tested together (their temporaries: about 20 MiB)
+LOOKUP_LIMIT = 1 << 24   # bricks a chunk's lookup table may span (its bytes: 8 apiece)
 LAUNCH_GROUPS = 1 << 13  # brick groups a launch of sdf_brick_groups, at most
 DEFAULT_BAND = {8: 3.0, 7: 4.0}  # OpenVDB's half-width; UE5-like bricks'
 GROUP = 8                # bricks a group of sdf_brick_groups (2^3): must match kernels/sdf.cl
@@ -77,6 +79,17 @@ def grid_for(mesh: Mesh, options: SdfOptions, stride: int = 8, half_width: float
     return grid
 
 
+def estimate(mesh: Mesh, options: SdfOptions, stride: int = 8, half_width: float | None = None,
+             grid: sdf.Grid | None = None):
+    """bake_band's peak memory (envbake.memory.sparse_estimate), from the grid, the triangles and
+    the mesh's surface area."""
+    from . import memory
+    half_width = default_band(options, stride) if half_width is None else float(half_width)
+    grid = grid or grid_for(mesh, options, stride, half_width)
+    area = sdf.mesh_area(mesh) / grid.voxel_size ** 2
+    return memory.sparse_estimate(grid.dims, len(mesh.faces), max(grid.dims), half_width, stride, area)
+
+
 def bake_band(mesh, options: SdfOptions, stride: int = 8, half_width: float | None = None,
               grid: sdf.Grid | None = None, progress=None, size: int = 8) -> Band:
     """The narrow band of `mesh` (a Mesh, or (vertices, faces)) on `grid` (grid_for's by default):
@@ -96,22 +109,25 @@ def bake_band(mesh, options: SdfOptions, stride: int = 8, half_width: float | No
     scene = sdf._Scene(mesh, grid, options, None, tiles=False)
     baker = _Baker(scene, options, stride, half_width)
     candidates, chain, inside = baker.classify(blocks)
-    coords, values = [], []
-    total, done = len(candidates) + len(chain), 0
-    for part, keep in ((candidates, True), (chain, False)):
+    # the band is among the candidates: room for them all, then shrunk in place (no second copy)
+    coords = np.empty((len(candidates), 3), np.int32)
+    values = np.empty((len(candidates), size, size, size), np.float32)
+    total, done, kept = len(candidates) + len(chain), 0, 0
+    limit = np.float32(half_width * grid.voxel_size)
+    for part, whole in ((candidates, True), (chain, False)):
         for chunk in _chunks(part, stride, CHUNK_BRICKS):
-            samples = baker.blocks(chunk, whole=keep)  # float32 (M, 8, 8, 8), or (M,) first samples
-            first = samples[:, 0, 0, 0] if keep else samples
-            inside[chunk[:, 2], chunk[:, 1], chunk[:, 0]] = first < 0
-            if keep:
-                near = (np.abs(samples) < np.float32(half_width * grid.voxel_size)).any(axis=(1, 2, 3))
-                coords.append(chunk[near].astype(np.int32))
-                values.append(samples[near])
+            samples = baker.blocks(chunk, whole)  # float32 (M, 8, 8, 8), or (M,) first samples
+            inside[chunk[:, 2], chunk[:, 1], chunk[:, 0]] = (samples[:, 0, 0, 0] if whole else samples) < 0
+            if whole:
+                near = np.flatnonzero((np.abs(samples.reshape(len(chunk), -1)) < limit).any(axis=1))
+                coords[kept:kept + len(near)] = chunk[near]
+                values[kept:kept + len(near)] = samples[near]
+                kept += len(near)
             done += len(chunk)
             if progress:
                 progress(done, total)
-    coords = np.concatenate(coords) if coords else np.zeros((0, 3), np.int32)
-    values = np.concatenate(values) if values else np.zeros((0, size, size, size), np.float32)
+    coords.resize((kept, 3), refcheck=False)
+    values.resize((kept, size, size, size), refcheck=False)
     return Band(grid, half_width, stride, size, coords, values, inside)
 
 
@@ -153,12 +169,24 @@ class _Baker:
         s = self.scene
         return self._points("sdf_point_distance", coords, base, spacing, s.wide, s.packets)
 
-    def winding_at(self, coords, base, spacing):
-        """Winding numbers at lattice points, each computed once (corners shared by cells)."""
+    def winding_at(self, coords, base, spacing, shared: bool = True):
+        """Winding numbers at lattice points (coords >= 0, int (n, 3)). `shared` (corners shared by
+        cells): each computed once, in 2^3 blocks of points (a work-item's eight lie together); else
+        in the order given, which the caller makes coherent."""
         s = self.scene
-        keys, inverse = np.unique(coords, axis=0, return_inverse=True)
-        w = self._points("sdf_winding_points", keys, base, spacing, s.wide, self.expand, s.packets, self.beta)
-        return w[inverse.reshape(-1)]
+        if shared and len(coords):
+            m = (int(coords.max()) >> 1) + 1
+            half, odd = coords >> 1, coords & 1
+            key = (((half[:, 2] * m + half[:, 1]) * m + half[:, 0]) << 3) + odd[:, 0] + 2 * odd[:, 1] + 4 * odd[:, 2]
+            key, inverse = np.unique(key, return_inverse=True)
+            block, odd = key >> 3, key & 7
+            points = np.empty((len(key), 3), np.int64)
+            points[:, 0] = 2 * (block % m) + (odd & 1)
+            points[:, 1] = 2 * (block // m % m) + (odd >> 1 & 1)
+            points[:, 2] = 2 * (block // (m * m)) + (odd >> 2)
+            w = self._points("sdf_winding_points", points, base, spacing, s.wide, self.expand, s.packets, self.beta)
+            return w[inverse.reshape(-1)]
+        return self._points("sdf_winding_points", coords, base, spacing, s.wide, self.expand, s.packets, self.beta)
 
     # -- step 1: the octree of cells -----------------------------------------------------------
     def classify(self, blocks):
@@ -171,23 +199,29 @@ class _Baker:
         n = [-(-b // (1 << top)) for b in blocks]
         z, y, x = np.meshgrid(np.arange(n[2]), np.arange(n[1]), np.arange(n[0]), indexing="ij")
         live = np.stack([x.ravel(), y.ravel(), z.ravel()], 1).astype(np.int64)
-        states = []  # per level, from the top: (cells' shape, decided cells, their inside)
-        candidates = chain = np.zeros((0, 3), np.int64)
+        marks = {}  # per level: its cells decided inside
         for level in range(top, -1, -1):
-            far, decided, vote = self._cells(live, level, np.asarray(blocks))
-            states.append((level, live[decided], vote))
-            rest = live[~decided]
+            cells_shape = tuple(-(-b // (1 << level)) for b in (bz, by, bx))
+            marks[level] = np.zeros(cells_shape, bool)
+            rest, far_rest = [], []
+            for start in range(0, len(live), CLASSIFY_CELLS):  # bounded temporaries
+                part = live[start:start + CLASSIFY_CELLS]
+                far, decided, vote = self._cells(part, level, np.asarray(blocks))
+                yes = part[decided][vote]
+                marks[level][yes[:, 2], yes[:, 1], yes[:, 0]] = True
+                rest.append(part[~decided])
+                far_rest.append(far[~decided])
+            rest, far_rest = np.concatenate(rest), np.concatenate(far_rest)
             if level == 0:
-                candidates, chain = rest[~far[~decided]], rest[far[~decided]]
                 break
             live = (2 * rest[:, None, :] + CORNERS[None]).reshape(-1, 3)
             live = live[(live < -(-np.asarray(blocks) // (1 << (level - 1)))).all(axis=1)]
-        inside = np.zeros((bz, by, bx), bool)
-        for level, cells, vote in states:
-            for c, v in zip(_boxes(cells, level, blocks), vote):
-                if v:
-                    inside[c] = True
-        return _c_order(candidates, blocks), _c_order(chain, blocks), inside
+        inside = marks.pop(0)
+        for level, m in marks.items():
+            if m.any():
+                k = 1 << level
+                inside |= m.repeat(k, 0).repeat(k, 1).repeat(k, 2)[:bz, :by, :bx]
+        return _c_order(rest[~far_rest], blocks), _c_order(rest[far_rest], blocks), inside
 
     def _cells(self, cells, level, blocks):
         """Per cell of `level`: far (no sample within the band), decided (far, clear of the surface,
@@ -221,17 +255,37 @@ class _Baker:
         """The blocks' samples (float32 (M, 8, 8, 8), mesh units, signed) or, with whole=False, their
         first samples only (M,)."""
         s = self.stride
-        r = np.arange(8) if whole else np.zeros(1, np.int64)
-        vx, vy, vz = (s * chunk[:, a, None] + r[None] for a in range(3))  # (M, 8) voxels per axis
-        bricks = self.scene.bricks
-        nbx, nby = int(bricks[0]), int(bricks[1])
-        key = ((vz[:, :, None, None] // 4) * nby + vy[:, None, :, None] // 4) * nbx + vx[:, None, None, :] // 4
+        nbx, nby = int(self.scene.bricks[0]), int(self.scene.bricks[1])
+        first = s * chunk  # (M, 3): the blocks' first voxels
+        n = 3 if whole and s % 4 else (2 if whole else 1)  # bricks a block spans per axis, at most
+        last = first + (7 if whole else 0)
+        b = np.minimum(first[:, None, :] // 4 + np.arange(n)[None, :, None], last[:, None, :] // 4)  # (M, n, 3)
+        key = (b[:, :, None, None, 2] * nby + b[:, None, :, None, 1]) * nbx + b[:, None, None, :, 0]  # (M, n, n, n)
         keys = np.unique(key)
         coords = np.stack([keys % nbx, keys // nbx % nby, keys // (nbx * nby)], 1)
-        values = self._bricks(coords)  # (K, 64)
-        local = ((vz[:, :, None, None] % 4) * 4 + vy[:, None, :, None] % 4) * 4 + vx[:, None, None, :] % 4
-        samples = values[np.searchsorted(keys, key), local]
-        return samples if whole else samples.reshape(-1)
+        values = self._bricks(coords).reshape(-1, 4, 4, 4)  # (K, z, y, x)
+        span = int(keys[-1] - keys[0]) + 1
+        if span <= LOOKUP_LIMIT:  # a table over the chunk's range of bricks: cheaper than a search
+            table = np.empty(span, np.int64)
+            table[keys - keys[0]] = np.arange(len(keys))
+            index = table[key - keys[0]]
+        else:
+            index = np.searchsorted(keys, key)
+        if not whole:
+            f = first & 3
+            return values[index.reshape(-1), f[:, 2], f[:, 1], f[:, 0]]
+        if n == 2:  # stride 8: a block is 2^3 whole bricks, side by side
+            return values[index].transpose(0, 1, 4, 2, 5, 3, 6).reshape(len(chunk), 8, 8, 8)
+        # stride 7: its bricks side by side (12^3), cut at the block's offset in them, an offset at a time
+        samples = np.empty((len(chunk), 8, 8, 8), np.float32)
+        offset = first & 3
+        cls = (offset[:, 2] * 4 + offset[:, 1]) * 4 + offset[:, 0]
+        for c in np.unique(cls):
+            oz, oy, ox = c // 16, c // 4 % 4, c % 4
+            sel = np.flatnonzero(cls == c)
+            region = values[index[sel]].transpose(0, 1, 4, 2, 5, 3, 6).reshape(len(sel), 12, 12, 12)
+            samples[sel] = region[:, oz:oz + 8, oy:oy + 8, ox:ox + 8]
+        return samples
 
     def _bricks(self, coords):
         """float32 (K, 64): the signed voxels (mesh units, x fastest) of bricks `coords` (K, 3)."""
@@ -258,7 +312,7 @@ class _Baker:
         d = rt.to_host(dist, (len(coords), 64), np.float32)
         if self.winding:
             centre_dist = rt.to_host(brick_dist, (cells,), np.float32)[slots]
-            inside = self._sign(coords, centre_dist, d)
+            inside = self._sign(coords, centre_dist, d, device_list)
             np.negative(d, out=d, where=inside)
         d *= np.float32(sc.unit)  # mesh units (exact: a power of two)
         return d
@@ -280,9 +334,10 @@ class _Baker:
         return groups, slots
 
     # -- the dense bake's sign chain, on listed bricks -------------------------------------------
-    def _sign(self, coords, centre_dist, d):
+    def _sign(self, coords, centre_dist, d, device_list):
         """bool (K, 64): the dense bake's inside flags for the voxels of bricks `coords`, from their
-        centre distances and voxel distances d (kernel units; -inf past the grid)."""
+        centre distances and voxel distances d (kernel units; -inf past the grid); device_list: the
+        bricks as sdf_voxel_distance_list took them."""
         sc, h = self.scene, self.h
         state = np.full(len(coords), -1, np.int8)
         clear = sdf._brick_clear(centre_dist, h)
@@ -294,7 +349,9 @@ class _Baker:
         open_bricks = np.flatnonzero(state < 0)
         if len(open_bricks):
             sub = d[open_bricks].reshape(-1, 2, 2, 2, 2, 2, 2)  # brick, (sz, z, sy, y, sx, x)
-            nearest = sub.max(axis=(2, 4, 6))  # (K, sz, sy, sx)
+            nearest = np.maximum(sub[:, :, 0], sub[:, :, 1])  # pairwise: numpy's multi-axis max is slow
+            nearest = np.maximum(nearest[:, :, :, 0], nearest[:, :, :, 1])
+            nearest = np.maximum(nearest[..., 0], nearest[..., 1])  # (K, sz, sy, sx)
             sub_clear = sdf._sub_clear(nearest, h)
             sub_state = np.full(nearest.shape, -1, np.int8)
             if sub_clear.any():
@@ -307,26 +364,30 @@ class _Baker:
             voxel_state[open_bricks] = voxels.reshape(-1, 64)
         rest = (voxel_state < 0) & (d != -np.inf)
         inside = voxel_state == 1
-        k, v = np.nonzero(rest)
-        if len(k):
-            local = np.stack([v % 4, v // 4 % 4, v // 16], 1)
-            own = self.winding_at(4 * coords[k] + local, sdf._voxel_base(sc.origin, h), h)
-            inside[k, v] = np.abs(own) > 0.5
+        if rest.any():
+            own = self._own_winding(device_list, rest)
+            inside = np.where(rest, np.abs(own) > 0.5, inside)
         return inside
+
+    def _own_winding(self, device_list, rest):
+        """float32 (K, 64): winding numbers at the listed bricks' voxels where `rest` (K, 64) is set
+        (sdf_winding_bricks, a sub-brick a work-item; the other values are undefined)."""
+        sc, rt = self.scene, self.rt
+        bits = rest.reshape(-1, 2, 2, 2, 2, 2, 2).transpose(0, 1, 3, 5, 2, 4, 6).reshape(-1, 8, 8)  # (K, s, i)
+        mask = np.packbits(bits, axis=-1, bitorder="little").reshape(-1)  # sub-brick s, bit i
+        out = rt.empty(4 * rest.size)
+        device_mask = rt.to_device(mask)
+        for offset in range(0, len(mask), LAUNCH_POINTS // sdf.SUB_VOXELS):
+            rt.run_items("sdf_winding_bricks", min(LAUNCH_POINTS // sdf.SUB_VOXELS, len(mask) - offset), sc.wide,
+                         self.expand, sc.packets, self.beta, sdf._voxel_base(sc.origin, self.h), self.h,
+                         device_list, device_mask, np.int32(offset), np.int32(len(mask)), out)
+        return rt.to_host(out, rest.shape, np.float32)
 
 
 def _vote(w):
     """int8 per row of 8 corner winding numbers: the dense bake's vote (1 inside, 0 outside, -1 none)."""
     yes, no = sdf._vote_masks(w)
     return np.where(yes.all(axis=1), 1, np.where(no.all(axis=1), 0, -1)).astype(np.int8)
-
-
-def _boxes(cells, level, blocks):
-    """Each cell's blocks as a (z, y, x) slice of the blocks' array."""
-    k = 1 << level
-    for x, y, z in cells:
-        yield (slice(z * k, min((z + 1) * k, blocks[2])), slice(y * k, min((y + 1) * k, blocks[1])),
-               slice(x * k, min((x + 1) * k, blocks[0])))
 
 
 def _c_order(cells, blocks):

@@ -767,3 +767,34 @@ __kernel void sdf_point_distance(__global const float8 *wide, __global const flo
         dist[first + k] = sqrt(best[k]);
     }
 }
+
+/* Winding numbers at listed bricks' voxels (a sparse bake's): work-item 8 k + s takes sub-brick s of
+ * brick k = bricks[k] (grid coordinates), its voxels i whose bit is set in mask[8 k + s] (voxel
+ * (i % 2, i / 2 % 2, i / 4) of the sub-brick, placed as sdf_winding_blocks places them: base is the
+ * first voxel's centre), into winding[64 k + x + 4 y + 16 z] (x, y, z within the brick). */
+__kernel void sdf_winding_bricks(__global const float8 *wide, __global const float8 *expand,
+                                 __global const float8 *packets, float beta, float4 base, float spacing,
+                                 __global const int4 *bricks, __global const uchar *mask, int item_offset,
+                                 int items, __global float *winding)
+{
+    int item = get_global_id(0) + item_offset;  /* launched in chunks */
+    if (item >= items) return;
+    int points = mask[item];
+    if (!points) return;
+    int k = item / SUBS_PER_BRICK, s = item % SUBS_PER_BRICK;
+    int4 b = bricks[k];
+    int4 within = (int4)(SUB * (s % 2), SUB * ((s / 2) % 2), SUB * (s / 4), 0);
+    int4 first = (int4)(b.x * BRICK, b.y * BRICK, b.z * BRICK, 0) + within;
+    float3 p[SUB_VOXELS];
+    for (int i = 0; i < SUB_VOXELS; ++i) {
+        int4 v = first + (int4)(i % 2, (i / 2) % 2, i / 4, 0);
+        p[i] = base.xyz + (float3)((float)v.x, (float)v.y, (float)v.z) * spacing;
+    }
+    float omega[SUB_VOXELS];
+    winding_numbers_points(p, points, omega, beta * beta, wide, expand, packets);
+    for (; points; points &= points - 1) {
+        int i = lowest_bit(points);
+        int4 v = within + (int4)(i % 2, (i / 2) % 2, i / 4, 0);
+        winding[BRICK_VOXELS * k + (v.z * BRICK + v.y) * BRICK + v.x] = omega[i];
+    }
+}

@@ -90,3 +90,40 @@ def test_a_grid_beyond_the_sparse_limit_is_refused_before_any_work():
         band.grid_for(mesh, SdfOptions(resolution=sparse.MAX_AXIS + 1, max_voxels=1 << 40), 8)
     grid = band.grid_for(mesh, SdfOptions(resolution=sparse.MAX_AXIS), 8)  # the dense bake's limit is not it
     assert max(grid.dims) <= sparse.MAX_AXIS + 7 and band.blocks_for(grid.dims, 8, 8)
+
+
+SPARSE_PEAK = """
+import resource, sys
+from envbake import band, mesh
+from envbake.options import SdfOptions
+m = mesh.load_mesh(sys.argv[1])
+b = band.bake_band(m, SdfOptions(resolution=int(sys.argv[2])), int(sys.argv[3]), float(sys.argv[4]))
+print(len(b.coords), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("resolution, stride, half_width", [(768, 7, 4.0), (1024, 8, 3.0)])
+def test_the_sparse_memory_estimate_is_within_25_percent_of_the_measured_peak(resolution, stride, half_width):
+    """A child process's peak resident memory (ru_maxrss) against memory.sparse_estimate: the band's
+    blocks from the mesh's area (sdf.mesh_area), the BVH from its triangles."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from envbake import memory, mesh as meshes_io
+
+    path = Path(__file__).resolve().parent.parent / "sample_meshes" / "torus.obj"
+    options = SdfOptions(resolution=resolution)
+    torus = meshes_io.load_mesh(path)
+    estimate = sparse.estimate(torus, options, stride, half_width)
+    done = subprocess.run([sys.executable, "-c", SPARSE_PEAK, str(path), str(resolution), str(stride), str(half_width)],
+                          capture_output=True, text=True, check=True)
+    count, peak = map(int, done.stdout.split())
+    peak *= 1024
+    grid = band.grid_for(torus, options, stride, half_width)
+    predicted = memory.sparse_band_blocks(grid.dims, half_width, stride, sdf.mesh_area(torus) / grid.voxel_size ** 2)
+    assert abs(predicted - count) <= 0.1 * count, (predicted, count)
+    assert estimate.parts["band blocks"] > 0.3 * (estimate.total - estimate.parts["baseline"])  # the band sizes it
+    assert abs(estimate.total - peak) <= 0.25 * peak, \
+        f"estimated {estimate.total / memory.MiB:.0f} MiB, measured {peak / memory.MiB:.0f} MiB"
