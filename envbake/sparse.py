@@ -24,7 +24,7 @@ bit for bit (values and every block's sign), at the cost of the band, not of the
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -37,6 +37,7 @@ from .options import SdfOptions, check_sdf
 MAX_AXIS = 2048          # voxels along the longest axis of a sparse grid, before whole blocks
 SLACK = 0.05             # voxels: the cell tests' allowance for float32 rounding in a distance
 CELL_MARGIN = 0.2        # a cell's corners must clear 0.5 by this much (the dense bake's: 0.1)
+BRICK_REACH = 1.5 * math.sqrt(3.0)  # voxels from a brick's centre to its farthest voxel centre
 CELL_CLEARANCE = 1.0 + math.sqrt(3.0) / 2.0  # voxels from the samples' box to the surface, at least
 TOP_CELLS = 16           # cells along each axis, at most, at the octree's top
 CHUNK_BRICKS = 1 << 15   # bricks baked together (their buffers: about 20 MiB)
@@ -116,13 +117,12 @@ def bake_band(mesh, options: SdfOptions, stride: int = 8, half_width: float | No
     limit = np.float32(half_width * grid.voxel_size)
     for part, whole in ((candidates, True), (chain, False)):
         for chunk in _chunks(part, stride, CHUNK_BRICKS):
-            samples = baker.blocks(chunk, whole)  # float32 (M, 8, 8, 8), or (M,) first samples
-            inside[chunk[:, 2], chunk[:, 1], chunk[:, 0]] = (samples[:, 0, 0, 0] if whole else samples) < 0
-            if whole:
-                near = np.flatnonzero((np.abs(samples.reshape(len(chunk), -1)) < limit).any(axis=1))
-                coords[kept:kept + len(near)] = chunk[near]
-                values[kept:kept + len(near)] = samples[near]
-                kept += len(near)
+            firsts, maybe, samples = baker.blocks(chunk, whole)
+            inside[chunk[:, 2], chunk[:, 1], chunk[:, 0]] = firsts < 0
+            near = np.flatnonzero((np.abs(samples) < limit).any(axis=(1, 2, 3)))
+            coords[kept:kept + len(near)] = chunk[maybe[near]]
+            values[kept:kept + len(near)] = samples[near]
+            kept += len(near)
             done += len(chunk)
             if progress:
                 progress(done, total)
@@ -252,8 +252,9 @@ class _Baker:
 
     # -- step 2: bricks as the dense bake bakes them -----------------------------------------------
     def blocks(self, chunk, whole: bool):
-        """The blocks' samples (float32 (M, 8, 8, 8), mesh units, signed) or, with whole=False, their
-        first samples only (M,)."""
+        """(first, kept, samples): every block's first sample (float32 (M,), mesh units, signed) and,
+        with whole, the blocks that may hold the band (indices into chunk: those with a brick whose
+        centre lies within its half diagonal of the band) with their samples (float32 (k, 8, 8, 8))."""
         s = self.stride
         nbx, nby = int(self.scene.bricks[0]), int(self.scene.bricks[1])
         first = s * chunk  # (M, 3): the blocks' first voxels
@@ -263,32 +264,41 @@ class _Baker:
         key = (b[:, :, None, None, 2] * nby + b[:, None, :, None, 1]) * nbx + b[:, None, None, :, 0]  # (M, n, n, n)
         keys = np.unique(key)
         coords = np.stack([keys % nbx, keys // nbx % nby, keys // (nbx * nby)], 1)
-        values = self._bricks(coords).reshape(-1, 4, 4, 4)  # (K, z, y, x)
-        span = int(keys[-1] - keys[0]) + 1
-        if span <= LOOKUP_LIMIT:  # a table over the chunk's range of bricks: cheaper than a search
-            table = np.empty(span, np.int64)
-            table[keys - keys[0]] = np.arange(len(keys))
-            index = table[key - keys[0]]
-        else:
-            index = np.searchsorted(keys, key)
-        if not whole:
-            f = first & 3
-            return values[index.reshape(-1), f[:, 2], f[:, 1], f[:, 0]]
+        # the bricks in Morton order: the work-items side by side on the device lie together
+        order = np.argsort(_morton(coords), kind="stable")
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        coords, index = coords[order], rank[_lookup(keys, key)]
+        pass_ = self._brick_pass(coords)
+        kept = np.zeros(0, np.int64)
+        need = np.zeros(len(keys), bool)
+        need[index[:, 0, 0, 0]] = True  # every block's first brick: its sign
+        if whole:
+            reach = pass_.centre_dist[index].reshape(len(chunk), -1).min(axis=1)
+            kept = np.flatnonzero(reach - BRICK_REACH * self.h < self.limit + SLACK * self.h)
+            need[index[kept]] = True
+        values = np.zeros((len(keys), 4, 4, 4), np.float32)
+        values[need] = self._voxels(coords[need], pass_, need).reshape(-1, 4, 4, 4)  # (K, z, y, x)
+        f = first & 3
+        firsts = values[index[:, 0, 0, 0], f[:, 2], f[:, 1], f[:, 0]]
+        if not whole or not len(kept):
+            return firsts, kept, np.zeros((0, 8, 8, 8), np.float32)
+        index = index[kept]
         if n == 2:  # stride 8: a block is 2^3 whole bricks, side by side
-            return values[index].transpose(0, 1, 4, 2, 5, 3, 6).reshape(len(chunk), 8, 8, 8)
+            return firsts, kept, values[index].transpose(0, 1, 4, 2, 5, 3, 6).reshape(len(kept), 8, 8, 8)
         # stride 7: its bricks side by side (12^3), cut at the block's offset in them, an offset at a time
-        samples = np.empty((len(chunk), 8, 8, 8), np.float32)
-        offset = first & 3
-        cls = (offset[:, 2] * 4 + offset[:, 1]) * 4 + offset[:, 0]
+        samples = np.empty((len(kept), 8, 8, 8), np.float32)
+        cls = (f[kept, 2] * 4 + f[kept, 1]) * 4 + f[kept, 0]
         for c in np.unique(cls):
             oz, oy, ox = c // 16, c // 4 % 4, c % 4
             sel = np.flatnonzero(cls == c)
             region = values[index[sel]].transpose(0, 1, 4, 2, 5, 3, 6).reshape(len(sel), 12, 12, 12)
             samples[sel] = region[:, oz:oz + 8, oy:oy + 8, ox:ox + 8]
-        return samples
+        return firsts, kept, samples
 
-    def _bricks(self, coords):
-        """float32 (K, 64): the signed voxels (mesh units, x fastest) of bricks `coords` (K, 3)."""
+    def _brick_pass(self, coords):
+        """The bricks' centre distances, nearest leaves and candidate lists, by their dense groups
+        (sdf_brick_groups): the device buffers, each brick's slot in them and its centre distance."""
         sc, rt = self.scene, self.rt
         groups, slots = self._groups(coords)
         cells = GROUP * len(groups)
@@ -299,20 +309,26 @@ class _Baker:
             rt.run_items("sdf_brick_groups", min(LAUNCH_GROUPS, len(groups) - start), sc.wide, sc.packets, sc.origin,
                          sc.h, sc.bricks, device_groups, np.int32(start), np.int32(len(groups)), brick_dist,
                          brick_leaf, count, candidates)
+        centre_dist = rt.to_host(brick_dist, (cells,), np.float32)[slots]
+        return _BrickPass(slots, centre_dist, brick_leaf, count, candidates)
+
+    def _voxels(self, coords, pass_, need):
+        """float32 (K, 64): the signed voxels (mesh units, x fastest) of bricks `coords`, the `need`ed
+        ones of the brick pass."""
+        sc, rt = self.scene, self.rt
         listed = np.zeros((len(coords), 4), np.int32)
-        listed[:, :3], listed[:, 3] = coords, slots
+        listed[:, :3], listed[:, 3] = coords, pass_.slots[need]
         device_list = rt.to_device(listed)
         dist = rt.empty(4 * 64 * len(coords))
         items = len(coords) * sdf.SUBS_PER_BRICK
         chunk = sdf.CHUNK_ITEMS // sdf.SUB_VOXELS
         for offset in range(0, items, chunk):
             rt.run_items("sdf_voxel_distance_list", min(chunk, items - offset), sc.wide, sc.packets, sc.origin,
-                         sc.h, sc.dims, device_list, np.int32(offset), np.int32(items), brick_leaf, count,
-                         candidates, dist)
+                         sc.h, sc.dims, device_list, np.int32(offset), np.int32(items), pass_.leaf, pass_.count,
+                         pass_.candidates, dist)
         d = rt.to_host(dist, (len(coords), 64), np.float32)
         if self.winding:
-            centre_dist = rt.to_host(brick_dist, (cells,), np.float32)[slots]
-            inside = self._sign(coords, centre_dist, d, device_list)
+            inside = self._sign(coords, pass_.centre_dist[need], d, device_list)
             np.negative(d, out=d, where=inside)
         d *= np.float32(sc.unit)  # mesh units (exact: a power of two)
         return d
@@ -374,14 +390,46 @@ class _Baker:
         (sdf_winding_bricks, a sub-brick a work-item; the other values are undefined)."""
         sc, rt = self.scene, self.rt
         bits = rest.reshape(-1, 2, 2, 2, 2, 2, 2).transpose(0, 1, 3, 5, 2, 4, 6).reshape(-1, 8, 8)  # (K, s, i)
-        mask = np.packbits(bits, axis=-1, bitorder="little").reshape(-1)  # sub-brick s, bit i
+        mask = np.packbits(bits, axis=-1, bitorder="little").reshape(-1)
+        index = np.flatnonzero(mask).astype(np.int32)  # the sub-bricks with voxels to sum
         out = rt.empty(4 * rest.size)
-        device_mask = rt.to_device(mask)
-        for offset in range(0, len(mask), LAUNCH_POINTS // sdf.SUB_VOXELS):
-            rt.run_items("sdf_winding_bricks", min(LAUNCH_POINTS // sdf.SUB_VOXELS, len(mask) - offset), sc.wide,
-                         self.expand, sc.packets, self.beta, sdf._voxel_base(sc.origin, self.h), self.h,
-                         device_list, device_mask, np.int32(offset), np.int32(len(mask)), out)
+        device_index, device_mask = rt.to_device(index), rt.to_device(mask[index])
+        step = LAUNCH_POINTS // sdf.SUB_VOXELS
+        for offset in range(0, len(index), step):
+            rt.run_items("sdf_winding_bricks", min(step, len(index) - offset), sc.wide, self.expand, sc.packets,
+                         self.beta, sdf._voxel_base(sc.origin, self.h), self.h, device_list, device_index,
+                         device_mask, np.int32(offset), np.int32(len(index)), out)
         return rt.to_host(out, rest.shape, np.float32)
+
+
+@dataclass
+class _BrickPass:
+    """sdf_brick_groups' results for a chunk's bricks: slots, centre distances (host), the rest on the device."""
+    slots: np.ndarray
+    centre_dist: np.ndarray
+    leaf: object
+    count: object
+    candidates: object
+
+
+def _morton(coords):
+    """Morton codes (x, y, z bits interleaved) of non-negative int (n, 3) coordinates below 2^20."""
+    code = np.zeros(len(coords), np.int64)
+    for bit in range(int(coords.max()).bit_length() if len(coords) else 0):
+        for axis in range(3):
+            code |= ((coords[:, axis] >> bit) & 1) << (3 * bit + axis)
+    return code
+
+
+def _lookup(keys, key):
+    """Positions of `key` in the sorted unique `keys`: a table over their range where it is small,
+    cheaper than a search."""
+    span = int(keys[-1] - keys[0]) + 1
+    if span > LOOKUP_LIMIT:
+        return np.searchsorted(keys, key)
+    table = np.empty(span, np.int64)
+    table[keys - keys[0]] = np.arange(len(keys))
+    return table[key - keys[0]]
 
 
 def _vote(w):

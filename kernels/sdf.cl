@@ -768,19 +768,19 @@ __kernel void sdf_point_distance(__global const float8 *wide, __global const flo
     }
 }
 
-/* Winding numbers at listed bricks' voxels (a sparse bake's): work-item 8 k + s takes sub-brick s of
- * brick k = bricks[k] (grid coordinates), its voxels i whose bit is set in mask[8 k + s] (voxel
- * (i % 2, i / 2 % 2, i / 4) of the sub-brick, placed as sdf_winding_blocks places them: base is the
- * first voxel's centre), into winding[64 k + x + 4 y + 16 z] (x, y, z within the brick). */
+/* Winding numbers at listed bricks' voxels (a sparse bake's): work-item j takes sub-brick s of brick
+ * k = bricks[k] (grid coordinates), where index[j] = 8 k + s, its voxels i whose bit is set in
+ * mask[j] (voxel (i % 2, i / 2 % 2, i / 4) of the sub-brick, placed as sdf_winding_blocks places
+ * them: base is the first voxel's centre), into winding[64 k + x + 4 y + 16 z] (x, y, z within the
+ * brick). The host lists only the sub-bricks that hold such voxels. */
 __kernel void sdf_winding_bricks(__global const float8 *wide, __global const float8 *expand,
                                  __global const float8 *packets, float beta, float4 base, float spacing,
-                                 __global const int4 *bricks, __global const uchar *mask, int item_offset,
-                                 int items, __global float *winding)
+                                 __global const int4 *bricks, __global const int *index,
+                                 __global const uchar *mask, int item_offset, int count, __global float *winding)
 {
-    int item = get_global_id(0) + item_offset;  /* launched in chunks */
-    if (item >= items) return;
-    int points = mask[item];
-    if (!points) return;
+    int j = get_global_id(0) + item_offset;  /* launched in chunks */
+    if (j >= count) return;
+    int item = index[j], points = mask[j];
     int k = item / SUBS_PER_BRICK, s = item % SUBS_PER_BRICK;
     int4 b = bricks[k];
     int4 within = (int4)(SUB * (s % 2), SUB * ((s / 2) % 2), SUB * (s / 4), 0);

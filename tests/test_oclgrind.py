@@ -144,7 +144,7 @@ CASES = [
     case("sdf-parity", "sdf {in}/box.obj --resolution 10 --format r32f --sign parity -o {out}",
          "bvh_morton bvh_radix_tree bvh_lanes sdf_brick_distance sdf_voxel_distance sdf_parity"),
     case("sdf-sparse", "-", "bvh_morton bvh_radix_tree bvh_lanes sdf_point_distance sdf_winding_points "
-         "sdf_brick_groups sdf_voxel_distance_list", output="out.npy", script=SPARSE_SCRIPT),
+         "sdf_brick_groups sdf_voxel_distance_list sdf_winding_bricks", output="out.npy", script=SPARSE_SCRIPT),
     # Optimised, Oclgrind 21.10's LLVM turns radical_inverse's bit swaps into llvm.bitreverse.i32,
     # which its interpreter does not implement ("Undefined external function"); GPU compilers do.
     case("preview-ibl", "preview {in}/ibl --lut {in}/lut.ktx2 --size 48x36 --columns 6 --samples 4 -o {out}",
