@@ -75,7 +75,9 @@ SDF_TRIANGLE = 450          # per triangle: the mesh arrays, welding, the BVH an
 # working set of a chunk of bricks (constant), per stride.
 SPARSE_BLOCK = 2
 SPARSE_BAND_BLOCK = {8: 3000, 7: 2400}   # bunny, N = 256 / 512 / 1024 (docs/sparse.md)
-SPARSE_CHUNK = {8: 35 * MiB, 7: 55 * MiB}
+SPARSE_CHUNK = {8: 35 * MiB, 7: 55 * MiB}  # a chunk of SPARSE_CHUNK_BRICKS (envbake.sparse.CHUNK_BRICKS)
+SPARSE_CHUNK_BRICKS = 1 << 15
+SPARSE_BLOCK_BRICKS = {8: 8, 7: 6}  # bricks a band block brings to a chunk
 SPARSE_BAND_DEPTH = 5.25    # voxels a block reaches beyond the band on average (0.75 x its 7-voxel span)
 
 
@@ -219,7 +221,8 @@ def sparse_estimate(dims, triangles: int, resolution: int, half_width: float, st
     return Estimate("sdf", "--resolution", resolution,
                     {"baseline": BASELINE + MESH_LIBRARIES, "mesh and BVH": triangles * SDF_TRIANGLE,
                      "block signs": blocks * SPARSE_BLOCK, "band blocks": band * SPARSE_BAND_BLOCK[stride],
-                     "bricks in flight": SPARSE_CHUNK[stride]})
+                     "bricks in flight": SPARSE_CHUNK[stride] * min(1.0, band * SPARSE_BLOCK_BRICKS[stride]
+                                                                     / SPARSE_CHUNK_BRICKS)})
 
 
 def mesh_triangles(path) -> int:

@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import sdf
+from . import memory, sdf
 from .band import Band, blocks_for, padded_dims
 from .errors import OptionError
 from .mesh import Mesh
@@ -40,7 +40,7 @@ CELL_MARGIN = 0.2        # a cell's corners must clear 0.5 by this much (the den
 BRICK_REACH = 1.5 * math.sqrt(3.0)  # voxels from a brick's centre to its farthest voxel centre
 CELL_CLEARANCE = 1.0 + math.sqrt(3.0) / 2.0  # voxels from the samples' box to the surface, at least
 TOP_CELLS = 16           # cells along each axis, at most, at the octree's top
-CHUNK_BRICKS = 1 << 15   # bricks baked together (their buffers: about 20 MiB)
+CHUNK_BRICKS = memory.SPARSE_CHUNK_BRICKS  # bricks baked together (their working set: memory.SPARSE_CHUNK)
 LAUNCH_POINTS = sdf.CHUNK_ITEMS  # points a launch of the point kernels, at most (GPU watchdogs)
 CLASSIFY_CELLS = 1 << 16  # cells tested together (their temporaries: about 20 MiB)
 LOOKUP_LIMIT = 1 << 24   # bricks a chunk's lookup table may span (its bytes: 8 apiece)
@@ -84,7 +84,6 @@ def estimate(mesh: Mesh, options: SdfOptions, stride: int = 8, half_width: float
              grid: sdf.Grid | None = None):
     """bake_band's peak memory (envbake.memory.sparse_estimate), from the grid, the triangles and
     the mesh's surface area."""
-    from . import memory
     half_width = default_band(options, stride) if half_width is None else float(half_width)
     grid = grid or grid_for(mesh, options, stride, half_width)
     area = sdf.mesh_area(mesh) / grid.voxel_size ** 2
@@ -133,7 +132,7 @@ def bake_band(mesh, options: SdfOptions, stride: int = 8, half_width: float | No
 
 def _chunks(blocks: np.ndarray, stride: int, bricks: int):
     """Consecutive runs of `blocks` of about `bricks` bricks each."""
-    per_block = 8 if stride == 8 else 6  # stride 7: 27 at most, about (7 / 4)^3 apiece once shared
+    per_block = memory.SPARSE_BLOCK_BRICKS[stride]  # stride 7: 27 at most, about (7 / 4)^3 once shared
     step = max(1, bricks // per_block)
     for start in range(0, len(blocks), step):
         yield blocks[start:start + step]
