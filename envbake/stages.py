@@ -89,7 +89,7 @@ def _sdf_estimate(mesh, options, container):
     """`mesh`: anything with `triangles` and `dims(options)` (sdf.MeshExtent of a mesh read,
     memory.MeshBound of one not yet read)."""
     dims = mesh.dims(options)
-    if getattr(options, "sparse", False):  # a narrow band (envbake.sparse): sized by the band
+    if getattr(options, "sparse", False) or container == "vdb":  # a narrow band (envbake.sparse): sized by it
         stride = 8 if container == "vdb" else 7  # OpenVDB leaves, else bricks with a shared border
         band = options.band if options.band is not None else (3.0 if stride == 8 else 4.0)
         area = getattr(mesh, "area_voxels", lambda o: None)(options)
