@@ -167,7 +167,7 @@ def run(report, sizes=(128, 256, 512, 1024), big=(1024,)):
                 vdb = _openvdb(BUNNY, grid.voxel_size, width)
                 if vdb:
                     report(f"openvdb_bunny_N{n}_b{width:g}", **vdb, load=os.getloadavg()[0])
-    for stride, width in ((8, 3.0), (7, 4.0)):
+    for stride, width in ((8, 3.0), (7, 4.0)) if 512 in sizes else ():
         _accuracy(report, BUNNY, 512, stride, width)
     path = _bunny1m()
     for n in big:

@@ -74,7 +74,7 @@ SDF_TRIANGLE = 450          # per triangle: the mesh arrays, welding, the BVH an
 # octree's marks), per band block (its 8^3 float32 samples, room for the candidates), and the
 # working set of a chunk of bricks (constant), per stride.
 SPARSE_BLOCK = 2
-SPARSE_BAND_BLOCK = {8: 3000, 7: 2400}   # bunny, N = 256 / 512 / 1024 (docs/sparse.md)
+SPARSE_BAND_BLOCK = {8: 2700, 7: 2400}   # bunny and its 1.1M-triangle subdivision, N = 128 to 2048 (docs/sparse.md)
 SPARSE_CHUNK = {8: 35 * MiB, 7: 55 * MiB}  # a chunk of SPARSE_CHUNK_BRICKS (envbake.sparse.CHUNK_BRICKS)
 SPARSE_CHUNK_BRICKS = 1 << 15
 SPARSE_BLOCK_BRICKS = {8: 8, 7: 6}  # bricks a band block brings to a chunk
