@@ -198,8 +198,11 @@ def _encode(values: np.ndarray, fmt: str, scale: float, bias: float) -> np.ndarr
 
 
 def band_of(mesh, options, grid: Grid, half_width: float, progress=None) -> bands.Band:
-    """The band of `mesh` on `grid` (whole bricks, stride 7). Cut from a dense bake of the grid for
-    now: the one place envbake.band's own band bake (issue 28, item 3) takes over."""
+    """The band of `mesh` on `grid` (whole bricks, stride 7): envbake.band's band bake (the same bytes
+    as cut from a dense bake of the grid), or with --sign parity, whose rays cross the whole grid,
+    cut from the dense bake."""
+    if options.sign != "parity":
+        return bands.bake_band(mesh, options, CELLS, half_width, grid=grid, progress=progress)
     from . import sdf
 
     volume, _ = sdf.bake(mesh, options, progress, grid)
