@@ -117,8 +117,11 @@ def test_the_sparse_memory_estimate_is_within_25_percent_of_the_measured_peak(re
     options = SdfOptions(resolution=resolution)
     torus = meshes_io.load_mesh(path)
     estimate = sparse.estimate(torus, options, stride, half_width)
-    done = subprocess.run([sys.executable, "-c", SPARSE_PEAK, str(path), str(resolution), str(stride), str(half_width)],
-                          capture_output=True, text=True, check=True)
+    args = [sys.executable, "-c", SPARSE_PEAK, str(path), str(resolution), str(stride), str(half_width)]
+    # twice: a first run of the kernels compiles them (PoCL: 150 MiB and more, once), which the
+    # estimates leave out (test_memory._compile_kernels)
+    subprocess.run(args, capture_output=True, check=True)
+    done = subprocess.run(args, capture_output=True, text=True, check=True)
     count, peak = map(int, done.stdout.split())
     peak *= 1024
     grid = band.grid_for(torus, options, stride, half_width)
