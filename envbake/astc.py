@@ -319,10 +319,17 @@ _GREEDY_6X6 = ((4, 6, 6, (11,)), (6, 2, 32, (11,)), (6, 6, 4, (11,)), (6, 5, 3, 
                (6, 6, 4, (7, 7)), (6, 6, 2, (11, 7)), (6, 3, 8, (7, 7)), (2, 6, 32, (11,)),
                (5, 6, 6, (11,)), (4, 6, 10, (11,)), (6, 5, 8, (7,)), (6, 6, 4, (7,)),
                (4, 5, 3, (7, 11)), (5, 3, 20, (11,)), (4, 6, 6, (7, 7)), (6, 4, 10, (11,)))
+# best at 4x4: the real HDRIs' cube faces (bench/bench_compress.py) lost most to astcenc -thorough in
+# dual-plane blocks on 3x3 and 4x3 grids of 6 to 12 levels, which the crops above never chose; those
+# replace two two-partition candidates on decimated grids, the dearest (4.4 us a block each on this
+# machine's CPU) for what they gave (docs/astc.md).
+_DUAL_4X4 = ((3, 3, 10, (11,), 2), (4, 3, 6, (11,), 2), (4, 3, 8, (11,), 2), (4, 3, 10, (7,), 2),
+             (3, 3, 12, (11,), 2), (4, 3, 8, (7,), 2))
+_BEST_4X4 = tuple(c for c in _GREEDY_4X4 if c not in ((4, 3, 4, (7, 11)), (2, 4, 16, (7, 11)))) + _DUAL_4X4
 SEARCH = {
     ((4, 4), "fast"): Search(tuple(c for c in _GREEDY_4X4[:12] if len(c[3]) == 1)[:4]),
     ((4, 4), "normal"): Search(_GREEDY_4X4[:10], refits=1, patterns=1, skip=4096.0),
-    ((4, 4), "best"): Search(_GREEDY_4X4, refits=1, patterns=2, skip=4096.0),
+    ((4, 4), "best"): Search(_BEST_4X4, refits=1, patterns=2, skip=4096.0),
     ((6, 6), "fast"): Search(tuple(c for c in _GREEDY_6X6[:8] if len(c[3]) == 1)[:4] + _GREEDY_6X6[3:4],
                              patterns=1, skip=4096.0),
     ((6, 6), "normal"): Search(_GREEDY_6X6[:12], refits=1, patterns=1, skip=4096.0),

@@ -266,7 +266,7 @@ inline void fit_grid(int n, int g, const float *u, const float *tw, __global con
         for (int j = 0; j < g; ++j)
             gv[j] = u[j];
     } else {
-        lsq_grid(n, g, u, tw, fill, 2 + sweeps, gv);
+        lsq_grid(n, g, u, tw, fill, (n > 16 ? 2 : 1) + sweeps, gv);  /* 4x4: a second step bought 0.01 dB for 8 % */
     }
     for (int j = 0; j < g; ++j)
         rank[j] = tb.wrank[wr * 65 + clamp((int)rint(gv[j]), 0, 64)];
