@@ -427,8 +427,13 @@ def _run(rt, rgb, block, quality, width, height, bx, by, count, out):
     face_light = lum.reshape(images, -1).sum(axis=1)
     miss = np.bincount(image, weights=light[:, 1].astype(np.float64), minlength=images)
     held = np.bincount(image, weights=light[:, 0].astype(np.float64), minlength=images)
+    # a 4x4 face of few blocks may have none above ENERGY_SHARE: all of its blocks carry its light
+    # (not a face of one block, whose aimed versions step too coarsely; at 6x6 it measured mixed)
+    small = block == (4, 4) and 1 < bx * by <= SMALL_FACE_BLOCKS
+    if small:
+        held = face_light
     off = (np.abs(miss) > LIGHT_TOLERANCE * face_light) & (held > 0)
-    carriers = np.flatnonzero((light[:, 0] > 0) & off[image]).astype(np.int32)
+    carriers = np.flatnonzero(((light[:, 0] > 0) | small) & off[image]).astype(np.int32)
     if not len(carriers):
         return
     share = float(np.max(np.abs(miss[off]) / held[off])) * (1.0 if miss[off].sum() < 0 else -1.0)
@@ -482,6 +487,7 @@ def light_choice(options: np.ndarray, tolerance: float) -> np.ndarray:
 ENERGY_MU = 1e10  # squared LNS error a block may spend to keep all of the level's light (1e6 for 1 %)
 AIMED_MU = 1e12   # the same when blocks are aimed brighter or darker for their image's sake
 LIGHT_TOLERANCE = 0.002  # of the image's light, before the blocks that carry it are encoded again
+SMALL_FACE_BLOCKS = 16  # blocks a face (image) may have for every one to be aimed (levels of 16x16 at 4x4)
 LIGHT_BIASES = (1.0, 2.0, 4.0, 8.0, 16.0)  # times the missing share of their light (a block's endpoints
                                           # move in steps of a few %: small aims are lost in them)
 

@@ -422,7 +422,8 @@ inline Energy block_energy(int n, const float3 *L, const float *tw, float mean_l
         *light += tw[t] * dot((float3)(0.2126f, 0.7152f, 0.0722f),
                               (float3)(lns_to_float(L[t].x), lns_to_float(L[t].y), lns_to_float(L[t].z)));
     }
-    Energy en = {*light > ENERGY_SHARE * mean_lum * texels ? energy_mu / (total_lum * total_lum) : 0.0f,
+    /* aimed (bias != 0), a listed block keeps its light whatever its share: a small face's blocks */
+    Energy en = {*light > ENERGY_SHARE * mean_lum * texels || bias != 0.0f ? energy_mu / (total_lum * total_lum) : 0.0f,
                  *light * (1.0f + bias)};
     return en;
 }
