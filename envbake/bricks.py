@@ -197,48 +197,11 @@ def _encode(values: np.ndarray, fmt: str, scale: float, bias: float) -> np.ndarr
     return np.clip(v, -HALF_MAX, HALF_MAX).astype(np.float16)
 
 
-def band_of(mesh, options, grid: Grid, half_width: float, progress=None) -> bands.Band:
-    """The band of `mesh` on `grid` (whole bricks, stride 7): envbake.band's band bake (the same bytes
-    as cut from a dense bake of the grid), or with --sign parity, whose rays cross the whole grid,
-    cut from the dense bake."""
-    if options.sign != "parity":
-        return bands.bake_band(mesh, options, CELLS, half_width, grid=grid, progress=progress)
-    from . import sdf
-
-    volume, _ = sdf.bake(mesh, options, progress, grid)
-    return cut_band(volume, grid, half_width)
-
-
-def cut_band(volume: np.ndarray, grid: Grid, half_width: float) -> bands.Band:
-    """envbake.band.from_dense(volume, grid, half_width, 7, 8), a layer of bricks at a time: its
-    temporaries are one layer's (from_dense's |volume| over every brick's samples is 1.5 times
-    the volume, in float32)."""
-    bx, by, bz = bands.blocks_for(grid.dims, CELLS, SAMPLES)
-    limit = np.float32(half_width * grid.voxel_size)
-    inside = np.empty((bz, by, bx), bool)
-    coords, values = [], []
-    for z in range(bz):
-        near = np.abs(volume[CELLS * z:CELLS * z + SAMPLES]) < limit  # (8, ny, nx)
-        s0, s1, s2 = near.strides
-        view = np.lib.stride_tricks.as_strided(near, (by, bx, SAMPLES, SAMPLES, SAMPLES),
-                                               (CELLS * s1, CELLS * s2, s0, s1, s2), writeable=False)
-        y, x = np.nonzero(view.any(axis=(2, 3, 4)))
-        inside[z] = volume[CELLS * z, 0:CELLS * by:CELLS, 0:CELLS * bx:CELLS] < 0
-        coords.append(np.stack([x, y, np.full_like(x, z)], axis=1))
-        for yy, xx in zip(y, x):
-            values.append(volume[CELLS * z:CELLS * z + SAMPLES, CELLS * yy:CELLS * yy + SAMPLES,
-                                 CELLS * xx:CELLS * xx + SAMPLES])
-    stacked = np.stack(values).astype(np.float32) if values else np.zeros((0,) + (SAMPLES,) * 3, np.float32)
-    return bands.Band(grid, float(half_width), CELLS, SAMPLES, np.concatenate(coords).astype(np.int32), stacked,
-                      inside)
-
-
 def bake(mesh, options, progress=None, grid: Grid | None = None) -> BrickVolume:
-    """The brick volume of `mesh` (an envbake.mesh.Mesh) for `options` (sparse, band, mips, format)."""
-    from . import sdf
-
-    grid = grid or sdf.grid_for(mesh, options)
+    """The brick volume of `mesh` (an envbake.mesh.Mesh) for `options` (sparse, band, mips, format),
+    each mip's band baked alone (envbake.band.bake_band: the dense bake's values bit for bit)."""
     half_width = DEFAULT_BAND if options.band is None else float(options.band)
+    grid = grid or bands.grid_for(mesh, options, CELLS, half_width)
     grids = mip_grids(grid, options.mips)
     weights = [g.dims[0] * g.dims[1] * g.dims[2] for g in grids]  # progress: voxels, mip by mip
 
@@ -247,7 +210,7 @@ def bake(mesh, options, progress=None, grid: Grid | None = None) -> BrickVolume:
             before = sum(weights[:level])
             step = None if progress is None else \
                 (lambda d, t, before=before, w=weights[level]: progress(before + w * d // max(t, 1), sum(weights)))
-            yield band_of(mesh, options, g, half_width, step)
+            yield bands.bake_band(mesh, options, CELLS, half_width, grid=g, progress=step)
 
     return build(bands_by_mip(), options.format, getattr(mesh, "name", "mesh"))
 

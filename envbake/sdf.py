@@ -157,7 +157,7 @@ def _sparse(mesh_path, output, options: SdfOptions, progress: Progress | None) -
     padding is at least the band (as for a .vdb), so mip 0's band is whole."""
     import dataclasses
 
-    from . import bricks
+    from . import band as bands, bricks
 
     half_width = bricks.DEFAULT_BAND if options.band is None else float(options.band)
     options = dataclasses.replace(options, padding=max(options.padding, math.ceil(half_width)))
@@ -169,14 +169,17 @@ def _sparse(mesh_path, output, options: SdfOptions, progress: Progress | None) -
     container = container_for(output, options.container, SDF_CONTAINERS)
     if container != "ktx2":
         raise OptionError(f"{output}: --sparse writes KTX2 files (the atlas NAME.ktx2, NAME.mip<m>.ktx2), not {container}")
+    if options.sign == "parity":
+        raise OptionError("--sparse bakes the band alone: --sign winding or none, not parity")
     atlas, indirection, sidecar = bricks.file_names(output, options.mips)
     stage = STAGES["sdf"]
     mesh = open_input(stage, mesh_path, options, [atlas, *indirection, sidecar], "ktx2")
-    grid = grid_for(mesh, options)
-    check_memory(stage, MeshExtent(np.array([grid.bounds_min, grid.bounds_max]), len(mesh.faces)), options,
-                 "ktx2", mesh.name)
+    grid = bands.grid_for(mesh, options, bricks.CELLS, half_width)  # the dense grid's voxels, in whole bricks
+    dense_dims = make_grid(used_points(mesh), options).dims
+    check_memory(stage, MeshExtent(np.array([grid.bounds_min, grid.bounds_max]), len(mesh.faces), mesh_area(mesh)),
+                 options, "ktx2", mesh.name)
     volume = bricks.bake(mesh, options, progress, grid)
-    manifest = {"dims": list(grid.dims), "voxel_size": grid.voxel_size,  # the dense grid's: mip 0 holds it
+    manifest = {"dims": list(dense_dims), "voxel_size": grid.voxel_size,  # the dense grid's: mip 0 holds it
                 "negative_inside": options.sign != "none", "sign_method": options.sign,
                 "bounds_min": list(grid.bounds_min), "bounds_max": list(grid.bounds_max),
                 "mesh": _mesh_record(mesh_path, mesh.report)}

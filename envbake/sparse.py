@@ -59,8 +59,9 @@ def grid_for(mesh: Mesh, options: SdfOptions, stride: int = 8, half_width: float
              size: int = 8) -> sdf.Grid:
     """The sparse bake's grid: as envbake.sdf's (--resolution N along the longest axis, or the voxel
     size) with padding of at least the band, so that every band voxel lies inside, then grown to
-    whole blocks around the same centre. Refuses (OptionError) more than MAX_AXIS voxels along an
-    axis; --max-voxels, the dense bake's limit, does not apply."""
+    whole blocks on its far side: a dense bake at that padding samples the same points. Refuses
+    (OptionError) more than MAX_AXIS voxels along an axis; --max-voxels, the dense bake's limit,
+    does not apply."""
     half_width = default_band(options, stride) if half_width is None else float(half_width)
     points = sdf.used_points(mesh)
     padding = max(options.padding, math.ceil(half_width))
@@ -71,11 +72,7 @@ def grid_for(mesh: Mesh, options: SdfOptions, stride: int = 8, half_width: float
     if max(base.dims) > MAX_AXIS:
         raise OptionError(f"the grid {' x '.join(map(str, base.dims))} exceeds {MAX_AXIS} voxels along an axis, "
                           f"the most a sparse bake takes")
-    dims = padded_dims(base.dims, stride, size)
-    lo, hi = np.asarray(base.bounds_min), np.asarray(base.bounds_max)
-    origin = 0.5 * (lo + hi) - 0.5 * np.asarray(dims) * base.voxel_size
-    grid = sdf.Grid(tuple(int(d) for d in dims), tuple(float(o) for o in origin), base.voxel_size,
-                    base.bounds_min, base.bounds_max)
+    grid = replace(base, dims=tuple(int(d) for d in padded_dims(base.dims, stride, size)))
     sdf._check_float32(grid, mesh.name)
     return grid
 

@@ -62,24 +62,21 @@ def sdf_vdb(mesh_path, output, options, progress=None):
     from . import band as bands
     from .containers import sidecar_path
     from .errors import OptionError
-    from .sdf import MeshExtent, SdfResult, _mesh_record, bake, grid_for
+    from .sdf import MeshExtent, SdfResult, _mesh_record, mesh_area
     from .stages import STAGES, check_memory, open_input
 
     if options.format not in FORMATS:
         raise OptionError(f"a .vdb holds --format r32f (float) or r16f (half float), not {options.format}")
+    if options.sign == "parity":
+        raise OptionError("a .vdb is a sparse bake: --sign winding or none, not parity")
     half_width = DEFAULT_BAND if options.band is None else float(options.band)
     options = dataclasses.replace(options, padding=max(options.padding, int(np.ceil(half_width))))
     stage, path = STAGES["sdf"], Path(output)
     mesh = open_input(stage, mesh_path, options, [path, sidecar_path(path)], "vdb")
-    grid = grid_for(mesh, options)
-    check_memory(stage, MeshExtent(np.array([grid.bounds_min, grid.bounds_max]), len(mesh.faces)), options,
-                 "vdb", mesh.name)
-    grid = dataclasses.replace(grid, dims=bands.padded_dims(grid.dims, LEAF, LEAF))
-    bake_band = getattr(bands, "bake_band", None)
-    if bake_band is not None:
-        band = bake_band(mesh, options, grid=grid, half_width=half_width, stride=LEAF, progress=progress)
-    else:  # until the band alone is baked: cut from the dense volume
-        band = bands.from_dense(bake(mesh, options, progress, grid)[0], grid, half_width, LEAF, LEAF)
+    grid = bands.grid_for(mesh, options, LEAF, half_width)
+    check_memory(stage, MeshExtent(np.array([grid.bounds_min, grid.bounds_max]), len(mesh.faces), mesh_area(mesh)),
+                 options, "vdb", mesh.name)
+    band = bands.bake_band(mesh, options, LEAF, half_width, grid=grid, progress=progress)
     name = Path(str(mesh_path)).stem if isinstance(mesh_path, (str, Path)) else "surface"
     half = FORMATS[options.format]
     chunks = encode(band, name, {"envbake_sign_method": options.sign}, half)

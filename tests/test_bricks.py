@@ -400,17 +400,6 @@ def test_r32ui_texels_round_trip_exactly(tmp_path):
     assert np.array_equal(back.levels[0], texture.levels[0])
 
 
-def test_cut_band_is_from_dense(baked):
-    """The brick bake's band cut (a layer of bricks at a time) is envbake.band.from_dense's."""
-    from envbake import band
-
-    for m, d in zip(baked["record"]["mips"], baked["dense"]):
-        grid = sdf.Grid(tuple(m["dims"]), tuple(baked["record"]["origin"]), m["voxel_size"], (0, 0, 0), (0, 0, 0))
-        a, b = bricks.cut_band(d, grid, 3.0), band.from_dense(d, grid, 3.0, 7, 8)
-        assert np.array_equal(a.coords, b.coords) and np.array_equal(a.values, b.values)
-        assert np.array_equal(a.inside, b.inside) and len(a.coords) > 0
-
-
 def test_r16f_beyond_half_floats_range_stores_a_power_of_two_scale(tmp_path):
     """A mesh a millionth of a unit across: voxels below half's smallest normal (2^-14), so r16f
     stores multiples of a power of two near the voxel size, and the samples still decode to the

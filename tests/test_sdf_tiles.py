@@ -60,13 +60,15 @@ def test_progress_reaches_total_in_bricks():
 
 
 _PEAK = """
-import json, resource, sys
+import json, sys
 import trimesh
 from envbake import sdf
 from envbake.mesh import from_arrays
 box = trimesh.creation.box(extents=(1.0, 0.6, 0.8))
 volume, grid = sdf.bake(from_arrays(box.vertices, box.faces), sdf.SdfOptions(resolution=int(sys.argv[1])), **json.loads(sys.argv[2]))
-print(json.dumps({"peak": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, "volume": volume.nbytes}))
+# VmHWM, not ru_maxrss: a child spawned by a large pytest process inherits that process's maxrss
+peak = int(open("/proc/self/status").read().split("VmHWM:")[1].split()[0]) * 1024
+print(json.dumps({"peak": peak, "volume": volume.nbytes}))
 """
 
 

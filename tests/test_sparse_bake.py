@@ -93,19 +93,20 @@ def test_a_grid_beyond_the_sparse_limit_is_refused_before_any_work():
 
 
 SPARSE_PEAK = """
-import resource, sys
+import sys
 from envbake import band, mesh
 from envbake.options import SdfOptions
 m = mesh.load_mesh(sys.argv[1])
 b = band.bake_band(m, SdfOptions(resolution=int(sys.argv[2])), int(sys.argv[3]), float(sys.argv[4]))
-print(len(b.coords), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+# VmHWM, not ru_maxrss: a child spawned by a large pytest process inherits that process's maxrss
+print(len(b.coords), open("/proc/self/status").read().split("VmHWM:")[1].split()[0])
 """
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("resolution, stride, half_width", [(768, 7, 4.0), (1024, 8, 3.0)])
 def test_the_sparse_memory_estimate_is_within_25_percent_of_the_measured_peak(resolution, stride, half_width):
-    """A child process's peak resident memory (ru_maxrss) against memory.sparse_estimate: the band's
+    """A child process's peak resident memory (its VmHWM) against memory.sparse_estimate: the band's
     blocks from the mesh's area (sdf.mesh_area), the BVH from its triangles."""
     import subprocess
     import sys
