@@ -223,7 +223,8 @@ def test_cli_sparse_files_and_refusals(tmp_path):
     for args, problem in ((("--format", "r32f"), "--sparse stores --format r8 or r16f"),
                           (("--band", "0.5"), "--band must be between"), (("--mips", "0"), "--mips must be"),
                           (("--band", "12"), "must exceed twice the padding, which --sparse raises to the band (12)"),
-                          (("-o", tmp_path / "x.dds"), "--sparse writes KTX2 files")):
+                          (("-o", tmp_path / "x.dds"), "--sparse writes KTX2 files"),
+                          (("--sign", "parity"), "--sparse bakes the band alone: --sign winding or none")):
         out = tmp_path / "bad"
         out.mkdir(exist_ok=True)
         proc = run_cli("sdf", mesh, "--sparse", "--resolution", 24, "-o", out / "x.ktx2", *args)

@@ -250,6 +250,8 @@ def test_refusals(tmp_path):
     obj = meshes.obj_path("spot", tmp_path)
     proc = run_cli("sdf", obj, "-o", tmp_path / "x.vdb", "--format", "r8", "-q")
     assert proc.returncode == 2 and "r32f" in proc.stderr and not (tmp_path / "x.vdb").exists()
+    proc = run_cli("sdf", obj, "-o", tmp_path / "x.vdb", "--sign", "parity", "-q")
+    assert proc.returncode == 2 and "--sign winding or none" in proc.stderr and not (tmp_path / "x.vdb").exists()
     proc = run_cli("sdf", obj, "-o", tmp_path / "x.vdb", "--container", "ktx2", "-q")
     assert proc.returncode == 2 and "disagrees" in proc.stderr
     with pytest.raises(ValueError, match="stride"):
