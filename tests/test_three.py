@@ -180,6 +180,19 @@ GL_FACES = (lambda s, t: (1, -t, -s), lambda s, t: (-1, -t, s), lambda s, t: (s,
             lambda s, t: (s, -1, -t), lambda s, t: (s, -t, 1), lambda s, t: (-s, -t, -1))
 
 
+def gl_face_errors(sunset, face, s, t, got, floor) -> list[float]:
+    """Median relative luminance errors of `got`, face `face` at (s, t), against the equirect seen in
+    three's frame (x mirrored) and, the control, in envbake's own."""
+    gl = np.stack(np.broadcast_arrays(*GL_FACES[face](s, t)), -1).astype(np.float64)
+    gl /= np.linalg.norm(gl, axis=-1, keepdims=True)
+    errors = []
+    for world in (gl * [-1.0, 1.0, 1.0], gl):
+        u, v = cube.direction_to_equirect(world)
+        expect = cube.sample_equirect_bilinear(sunset.equirect[..., :3], u, v)
+        errors.append(float(np.median(ref.relative_luminance_error(got, expect, floor))))
+    return errors
+
+
 def test_three_preset_faces_read_back_in_threes_frame(tmp_path, sunset):
     """Without a browser: OpenImageIO reads the six files back as Radiance "-Y N +X N" images, and
     the texel three samples for view direction d (at (-d.x, d.y, d.z), its flip for cube textures
@@ -199,13 +212,7 @@ def test_three_preset_faces_read_back_in_threes_frame(tmp_path, sunset):
         assert image.format_name() == "hdr"
         got = image.read_image(oiio.FLOAT)
         image.close()
-        gl = np.stack(np.broadcast_arrays(*GL_FACES[face](s, t)), -1).astype(np.float64)
-        gl /= np.linalg.norm(gl, axis=-1, keepdims=True)
-        errors = []
-        for world in (gl * [-1.0, 1.0, 1.0], gl):
-            u, v = cube.direction_to_equirect(world)
-            expect = cube.sample_equirect_bilinear(sunset.equirect[..., :3], u, v)
-            errors.append(float(np.median(ref.relative_luminance_error(got, expect, floor))))
+        errors = gl_face_errors(sunset, face, s, t, got, floor)
         assert errors[0] <= 0.02 < errors[1], (name, errors)
 
 
@@ -328,13 +335,7 @@ def test_three_bc6h_preset_file_reads_back_in_threes_frame(tmp_path, sunset):
     c = (np.arange(n) + 0.5) / n * 2 - 1
     s, t = np.meshgrid(c, c)
     for face in range(6):
-        gl = np.stack(np.broadcast_arrays(*GL_FACES[face](s, t)), -1).astype(np.float64)
-        gl /= np.linalg.norm(gl, axis=-1, keepdims=True)
-        errors = []
-        for world in (gl * [-1.0, 1.0, 1.0], gl):
-            u, v = cube.direction_to_equirect(world)
-            expect = cube.sample_equirect_bilinear(sunset.equirect[..., :3], u, v)
-            errors.append(float(np.median(ref.relative_luminance_error(got[face], expect, floor))))
+        errors = gl_face_errors(sunset, face, s, t, got[face], floor)
         assert errors[0] <= 0.02 < errors[1], (face, errors)
     cubemap.cubemap(sunset, tmp_path / "again.dds", CubemapOptions(face_size=n, preset="three-bc6h"))
     assert (tmp_path / "again.dds").read_bytes() == data
