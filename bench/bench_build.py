@@ -121,6 +121,29 @@ def _counts(counts: dict) -> str:
 CLUSTER_REPEAT = 3
 
 
+EXECUTORS = {"pool": ["-j", "2"], "cluster": ["--scheduler", "local:2"]}
+
+
+def _pool_and_cluster(tmp: Path, manifest: str, repeat: int) -> tuple[dict[str, list], dict[str, dict]]:
+    """`manifest` built `repeat` times by each of EXECUTORS in fresh folders under `tmp`, alternating
+    which goes first: per executor a list of (wall s, its --json, 1-minute load before), and the
+    sha256 of the last run's outputs."""
+    runs: dict[str, list] = {"pool": [], "cluster": []}
+    trees = {}
+    for i in range(repeat):
+        for mode in ("pool", "cluster") if i % 2 == 0 else ("cluster", "pool"):
+            folder = tmp / f"{mode}{i}"
+            folder.mkdir()
+            (folder / "envbake.toml").write_text(manifest)
+            load = os.getloadavg()[0]
+            t = time.perf_counter()
+            proc = subprocess.run(envbake_cmd("build", "--json", *EXECUTORS[mode]), check=True, cwd=folder,
+                                  capture_output=True, text=True)
+            runs[mode].append((time.perf_counter() - t, json.loads(proc.stdout), load))
+            trees[mode] = _tree(folder / "out")
+    return runs, trees
+
+
 def _cluster_manifest(hdris: list[Path], meshes: list[Path]) -> str:
     """16 bakes of over 1 s each on one of two workers: every HDRI prefiltered at 512², every
     mesh's SDF at 256³ and at 288³ (at 224³ the smallest meshes bake in 0.9-1.0 s)."""
@@ -165,20 +188,8 @@ def run_cluster(report):
         print("  no prefilter/sdf stage; skipped")
         return
     manifest = _cluster_manifest(sorted(HDRI_DIR.glob("*.exr")), mesh_files())
-    runs: dict[str, list] = {"pool": [], "cluster": []}
-    args = {"pool": ["-j", "2"], "cluster": ["--scheduler", "local:2"]}
     with tempfile.TemporaryDirectory() as tmp:
-        trees = {}
-        for i in range(CLUSTER_REPEAT):
-            for mode in ("pool", "cluster") if i % 2 == 0 else ("cluster", "pool"):
-                folder = Path(tmp) / f"{mode}{i}"
-                folder.mkdir()
-                (folder / "envbake.toml").write_text(manifest)
-                t = time.perf_counter()
-                proc = subprocess.run(envbake_cmd("build", "--json", *args[mode]), check=True, cwd=folder,
-                                      capture_output=True, text=True)
-                runs[mode].append((time.perf_counter() - t, json.loads(proc.stdout)))
-                trees[mode] = _tree(folder / "out")
+        runs, trees = _pool_and_cluster(Path(tmp), manifest, CLUSTER_REPEAT)
         # The client's share per bake: materialising from a warm cache (copy + sha256), as the
         # cluster's client does for every bake.
         warm = Path(tmp) / "warm"
@@ -193,13 +204,13 @@ def run_cluster(report):
         copies = [j["seconds"] for j in json.loads(proc.stdout)["jobs"]]
         megabytes = sum(p.stat().st_size for p in (warm / "out").rglob("*") if p.is_file()) / 1e6
     latency, batch = _noop_costs()
-    pool = statistics.median(s for s, _ in runs["pool"])
-    cluster = statistics.median(s for s, _ in runs["cluster"])
+    pool = statistics.median(s for s, _, _ in runs["pool"])
+    cluster = statistics.median(s for s, _, _ in runs["cluster"])
     docs = runs["cluster"][-1][1]["jobs"]
     bakes = len(docs)
-    shortest = min(j["seconds"] for mode in runs for _, doc in runs[mode] for j in doc["jobs"])
-    queue = statistics.median(j["queue_s"] for _, doc in runs["cluster"] for j in doc["jobs"])
-    run = statistics.median(j["run_s"] for _, doc in runs["cluster"] for j in doc["jobs"])
+    shortest = min(j["seconds"] for mode in runs for _, doc, _ in runs[mode] for j in doc["jobs"])
+    queue = statistics.median(j["queue_s"] for _, doc, _ in runs["cluster"] for j in doc["jobs"])
+    run = statistics.median(j["run_s"] for _, doc, _ in runs["cluster"] for j in doc["jobs"])
     report("build --scheduler local:2 vs -j 2", bakes=bakes, pool_s=pool, cluster_s=cluster,
            ratio=cluster / pool, shortest_bake_s=shortest, identical=trees["pool"] == trees["cluster"],
            extra_per_bake_ms=(cluster - pool) / bakes * 1e3, median_run_s=run, median_queue_s=queue)
@@ -262,25 +273,12 @@ def run_order(report):
         return
     hdris, meshes = sorted(HDRI_DIR.glob("*.exr"))[:3], _small_meshes()
     manifest = _order_manifest(hdris, meshes)
-    args = {"pool": ["-j", "2"], "cluster": ["--scheduler", "local:2"]}
-    runs: dict[str, list] = {"pool": [], "cluster": []}
     with tempfile.TemporaryDirectory() as tmp:
         warm = Path(tmp) / "warm"
         warm.mkdir()
         (warm / "envbake.toml").write_text(_order_manifest(hdris, meshes, face=8, resolution=16, lut=8))
         subprocess.run(envbake_cmd("build", "-j", "1"), check=True, cwd=warm, capture_output=True)
-        trees = {}
-        for i in range(ORDER_REPEAT):
-            for mode in ("pool", "cluster") if i % 2 == 0 else ("cluster", "pool"):
-                folder = Path(tmp) / f"{mode}{i}"
-                folder.mkdir()
-                (folder / "envbake.toml").write_text(manifest)
-                load = os.getloadavg()[0]
-                t = time.perf_counter()
-                proc = subprocess.run(envbake_cmd("build", "--json", *args[mode]), check=True, cwd=folder,
-                                      capture_output=True, text=True)
-                runs[mode].append((time.perf_counter() - t, json.loads(proc.stdout), load))
-                trees[mode] = _tree(folder / "out")
+        runs, trees = _pool_and_cluster(Path(tmp), manifest, ORDER_REPEAT)
     figures, against_ideal = {}, {}
     for mode in ("pool", "cluster"):
         wall = statistics.median(w for w, _, _ in runs[mode])
@@ -290,7 +288,7 @@ def run_order(report):
         ideal = max(total / 2, longest)
         figures[mode] = wall
         against_ideal[mode] = statistics.median(w / max(sum(o) / 2, max(o)) for (w, _, _), o in zip(runs[mode], own))
-        report(f"build order {args[mode][0]} {args[mode][1]}", bakes=len(own[0]), wall_s=wall, sum_of_bakes_s=total,
+        report(f"build order {' '.join(EXECUTORS[mode])}", bakes=len(own[0]), wall_s=wall, sum_of_bakes_s=total,
                longest_s=longest, ideal_s=ideal, ratio_vs_ideal=against_ideal[mode],
                walls=" ".join(f"{w:.1f}" for w, _, _ in runs[mode]),
                load_1min=" ".join(f"{x:.1f}" for _, _, x in runs[mode]),
